@@ -1,0 +1,46 @@
+# pneu-rig: `make run` runs the 27-trial experiment on the node graph, `make test` runs every test.
+# Both set everything up first (make setup): a Python 3.11 venv with the pinned dependencies of
+# requirements.lock, then a colcon build of ros2_ws. Re-running setup with nothing changed is a no-op.
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV := .venv
+WS := ros2_ws
+VENV_STAMP := $(VENV)/.lock-installed
+BUILD_STAMP := $(WS)/install/.build-stamp
+SOURCES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null)
+IN_ENV := source tools/env.sh &&
+
+.PHONY: setup run test lint bench lock clean
+
+setup: $(BUILD_STAMP)
+
+$(VENV_STAMP): requirements.lock
+	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check --no-deps -r requirements.lock
+	$(VENV)/bin/python -m pip check --disable-pip-version-check
+	@touch $@
+
+$(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
+	cd $(WS) && ../$(VENV)/bin/colcon build --event-handlers console_direct- parallel_status- console_start_end-
+	@touch $@
+
+run: setup
+	$(IN_ENV) python tools/launch_graph.py --results results
+
+test: setup
+	$(IN_ENV) python -m pytest
+
+lint: setup
+	$(IN_ENV) ruff check .
+
+bench: setup
+	$(IN_ENV) python bench/run_all.py
+
+# Re-resolve requirements.in into exact pins (needs the package registry).
+lock:
+	$(PYTHON) -m venv /tmp/pneu-rig-lock && /tmp/pneu-rig-lock/bin/python -m pip install --quiet --upgrade pip
+	/tmp/pneu-rig-lock/bin/python -m pip install --dry-run --ignore-installed --quiet --report /tmp/pneu-rig-lock/report.json -r requirements.in
+	/tmp/pneu-rig-lock/bin/python tools/write_lock.py /tmp/pneu-rig-lock/report.json requirements.lock
+
+clean:
+	rm -rf $(WS)/build $(WS)/install $(WS)/log

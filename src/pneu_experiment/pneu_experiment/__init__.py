@@ -1,0 +1,1 @@
+"""Experiment sequencing, metrics, statistics (ROS-free cores) and the experiment node."""

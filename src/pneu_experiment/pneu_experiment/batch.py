@@ -1,0 +1,90 @@
+"""``ros2 run pneu_experiment batch``: the whole design without ROS, through the compiled closed
+loop (the same plant and controller code the nodes run, stepped as the lockstep graph steps it).
+
+Writes ``OUT/trials.csv`` and ``OUT/trajectories.npz``, then the analysis into ``OUT``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pneu_experiment import closed_loop
+from pneu_experiment.design import KINDS, Design
+from pneu_experiment.metrics import step_metrics
+from pneu_experiment.trials import columns, trial_status
+from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
+from pneu_plant.model import PlantParams
+
+DEFAULT_DURATION = 8.0  # [s] per trial: the slowest default trial settles at about 6.2 s
+DEFAULT_SETPOINT = 0.1  # [m], the paper's step 0 -> 0.1 m
+
+
+def run_design(design: Design, base: PlantParams, controller: FuzzyPD,
+               duration: float = DEFAULT_DURATION, setpoint: float = DEFAULT_SETPOINT):
+    """Run every trial of ``design``; return (trials DataFrame, {trial: trajectory array})."""
+    rows, trajectories = [], {}
+    for index in range(len(design.runs)):
+        params = design.plant_params(base, index)
+        trajectory = closed_loop.simulate(params, controller, setpoint, duration)
+        time, position = trajectory[:, 0], trajectory[:, 1]
+        force = params.piston_area * (trajectory[:, 3] - trajectory[:, 4])
+        metrics = step_metrics(time, position, force, setpoint, position[0])
+        trial = int(design.runs['trial'].iloc[index])
+        row = {'trial': trial, **{f.name: float(design.runs[f.name].iloc[index])
+                                  for f in design.factors}, **metrics,
+               'status': trial_status(metrics)}
+        rows.append(row)
+        trajectories[trial] = trajectory
+    table = pd.DataFrame(rows, columns=columns([f.name for f in design.factors]))
+    return table, trajectories
+
+
+def load_design(spec: str) -> Design:
+    """A design from a kind name (``KINDS``) or a CSV path."""
+    if spec in KINDS:
+        return Design.generate(spec)
+    return Design.from_csv(spec)
+
+
+def main(args=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--design', default='full_factorial',
+                        help=f'a design kind {list(KINDS)} or a CSV file (default: the paper\'s '
+                             '3^3 full factorial)')
+    parser.add_argument('--plant-params', help='plant parameters YAML (default: the rig default)')
+    parser.add_argument('--fis', help='controller .fis file (default: the rig controller)')
+    parser.add_argument('--duration', type=float, default=DEFAULT_DURATION,
+                        help='seconds per trial')
+    parser.add_argument('--out', default='results/batch', help='output folder')
+    parser.add_argument('--no-analysis', action='store_true', help='only run the trials')
+    options = parser.parse_args(args)
+    try:
+        design = load_design(options.design)
+        base = (PlantParams.from_yaml(options.plant_params) if options.plant_params
+                else PlantParams.default())
+        controller = FuzzyPD.from_fis(options.fis) if options.fis else FuzzyPD.default()
+        table, trajectories = run_design(design, base, controller, options.duration)
+    except (ValueError, OSError) as error:
+        print(f'batch: {error}', file=sys.stderr)
+        return 2
+    out = Path(options.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out / 'trials.csv', index=False)
+    np.savez_compressed(out / 'trajectories.npz', columns=np.array(closed_loop.COLUMNS),
+                        **{f'trial_{k}': v for k, v in trajectories.items()})
+    print(table.to_string(index=False))
+    if options.no_analysis:
+        return 0
+    from pneu_experiment import analyze
+
+    return analyze.main(['--table', str(out / 'trials.csv'), '--out', str(out),
+                         '--trajectories', str(out / 'trajectories.npz')])
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""Step-response metrics as functions over arrays, shared by live runs, MCAP replays and the
+batch path.
+
+Definitions (the paper's Sect. 2.4, made precise where it is silent):
+
+* settling time Ts [s]: the first time after which the position stays within +-``band`` of the
+  step size around the *setpoint* (the paper's "final steady state value"; a servo's target is
+  the setpoint, and a final value measured at the end of a finite record would hide an offset);
+  ``nan`` when the record ends outside the band;
+* overshoot OS [%]: the largest excursion beyond the setpoint in the step's direction, in % of
+  the step size (0 when the response never passes the setpoint);
+* ITAE [m s^2]: the integral of t |setpoint - x| dt over the record (trapezoidal rule), t from
+  the step. The paper prints "ms", which cannot be a unit of this integral;
+* Fmax [N]: the largest pneumatic force A (P1 - P2) in the step's direction over the record.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import trapezoid
+
+RESPONSES = ('Ts', 'OS', 'ITAE', 'Fmax')
+UNITS = {'Ts': 's', 'OS': '%', 'ITAE': 'm s^2', 'Fmax': 'N', 'ess': 'm'}
+
+
+def _checked(time, position):
+    time = np.asarray(time, dtype=float)
+    position = np.asarray(position, dtype=float)
+    if time.ndim != 1 or time.shape != position.shape or time.size < 2:
+        raise ValueError(f'time and position must be 1-D arrays of the same length >= 2, got '
+                         f'{time.shape} and {position.shape}')
+    if not (np.all(np.isfinite(time)) and np.all(np.isfinite(position))):
+        raise ValueError('time and position must be finite')
+    if np.any(np.diff(time) <= 0.0):
+        raise ValueError('time must increase strictly')
+    return time, position
+
+
+def settling_time(time, position, setpoint: float, initial: float, band: float = 0.02) -> float:
+    """Settling time [s] from the step at ``time[0]``; ``nan`` if it never settles."""
+    time, position = _checked(time, position)
+    tolerance = band * abs(setpoint - initial)
+    outside = np.abs(position - setpoint) > tolerance
+    if outside[-1]:
+        return math.nan
+    if not outside.any():
+        return 0.0
+    last_outside = int(np.flatnonzero(outside)[-1])
+    return float(time[last_outside + 1] - time[0])
+
+
+def overshoot(time, position, setpoint: float, initial: float) -> float:
+    """Maximum overshoot [%] of the step size."""
+    time, position = _checked(time, position)
+    step = setpoint - initial
+    if step == 0.0:
+        raise ValueError('overshoot needs a step: setpoint equals the initial position')
+    excursion = np.max((position - setpoint) * math.copysign(1.0, step))
+    return float(max(excursion, 0.0) / abs(step) * 100.0)
+
+
+def itae(time, position, setpoint: float) -> float:
+    """Integral of time-weighted absolute error [m s^2], time measured from ``time[0]``."""
+    time, position = _checked(time, position)
+    elapsed = time - time[0]
+    return float(trapezoid(elapsed * np.abs(setpoint - position), elapsed))
+
+
+def max_force(force, direction: float = 1.0) -> float:
+    """Largest force [N] in ``direction`` (sign of the step)."""
+    force = np.asarray(force, dtype=float)
+    if force.size == 0 or not np.all(np.isfinite(force)):
+        raise ValueError('force must be a non-empty finite array')
+    return float(np.max(force * math.copysign(1.0, direction)))
+
+
+def step_metrics(time, position, force, setpoint: float, initial: float,
+                 band: float = 0.02) -> dict:
+    """All responses of one trial: Ts, OS, ITAE, Fmax and the final error ess [m]."""
+    time, position = _checked(time, position)
+    return {
+        'Ts': settling_time(time, position, setpoint, initial, band),
+        'OS': overshoot(time, position, setpoint, initial),
+        'ITAE': itae(time, position, setpoint),
+        'Fmax': max_force(force, setpoint - initial),
+        'ess': float(abs(setpoint - position[-1])),
+    }

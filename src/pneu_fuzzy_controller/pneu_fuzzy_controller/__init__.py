@@ -1,0 +1,1 @@
+"""Sugeno fuzzy PD position controller (ROS-free core) and its node."""

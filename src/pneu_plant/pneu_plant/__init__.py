@@ -1,0 +1,1 @@
+"""Servo-pneumatic rig physics (ROS-free core) and the plant node."""

@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'pneu_plant'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='pneu-rig team',
+    maintainer_email='pneu-rig@example.org',
+    description='Servo-pneumatic rig physics and the plant node.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'plant = pneu_plant.plant_node:main',
+        ],
+    },
+)
