@@ -67,3 +67,48 @@ def _format(value):
     if isinstance(value, (float, np.floating)):
         return '' if math.isnan(value) else repr(float(value))
     return value
+
+
+class TrialsError(ValueError):
+    """A trials table that cannot be analysed; the message names the file, row and column."""
+
+
+def read_trials(path, factor_names, responses=RESPONSES):
+    """Read and validate a trials CSV; return (usable trials, excluded trials).
+
+    Rows whose ``status`` is present and not ``ok`` are excluded (returned separately). Row
+    numbers in messages count the header as row 1, as a spreadsheet shows them.
+    """
+    path = Path(path)
+    try:
+        table = pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as error:
+        raise TrialsError(f'{path}: cannot read: {error}') from None
+    expected = ['trial', *factor_names, *responses]
+    missing = [c for c in expected if c not in table.columns]
+    if missing:
+        raise TrialsError(f'{path}: missing column(s) {missing}; found {list(table.columns)} '
+                          f'(expected at least {expected})')
+    if 'status' in table.columns:
+        status = table['status'].fillna('ok').astype(str).str.strip()
+        excluded = table[status != 'ok']
+        table = table[status == 'ok']
+    else:
+        excluded = table.iloc[0:0]
+    for column in expected:
+        values = pd.to_numeric(table[column], errors='coerce')
+        bad = table.index[values.isna() & table[column].notna()].tolist()
+        if bad:
+            raise TrialsError(f'{path}: column {column!r}, row {bad[0] + 2}: '
+                              f'{table[column].loc[bad[0]]!r} is not a number')
+        empty = table.index[values.isna()].tolist()
+        if empty:
+            raise TrialsError(f'{path}: column {column!r}, row {empty[0] + 2}: empty or NaN in a '
+                              "trial whose status is ok (mark it failed to exclude it)")
+        table = table.assign(**{column: values})
+    for factor in factor_names:
+        if table[factor].nunique() < 2:
+            raise TrialsError(f'{path}: factor {factor!r} has a single level '
+                              f'({table[factor].iloc[0] if len(table) else "no rows"}): its '
+                              'effect cannot be estimated')
+    return table.reset_index(drop=True), excluded

@@ -236,6 +236,8 @@ def substep(p, y, command, h):
     mass = p[P_MASS]
     if abs(v) < p[P_VSTICK] and abs(force) <= breakaway:
         v_new = v * math.exp(-h / p[P_TSTICK])
+        if abs(v_new) < 1.0e-12:  # at rest (and no denormal crawl towards zero)
+            v_new = 0.0
     else:
         direction = math.copysign(1.0, v) if abs(v) >= p[P_VSTICK] else math.copysign(1.0, force)
         friction = sliding_friction(p, v, direction, coulomb, breakaway)

@@ -1,0 +1,336 @@
+"""The statistics of the paper's Sect. 3, with statsmodels for every fit (ROS-free).
+
+* ``anova_main_effects``: Tables 5-8: each factor categorical (3 levels, 2 DF), main effects only,
+  sequential SS (equal to any other type for an orthogonal design), %C = 100 SS / SS_total.
+* ``response_surface``: the full second-order model in coded units, as Minitab's "Analyze
+  Response Surface Design" reports it. Coding is Minitab's linear one from each factor's low and
+  high level, so the equation in uncoded units is the same model; for m (3/5/10 kg) the centre
+  level codes to -0.43, not 0.
+* ``desirability_optimum``: Derringer-Suich composite desirability over the fitted surfaces.
+* ``compare_with_paper``: contributions side by side and a verdict on each of the paper's three
+  conclusions.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pandas as pd
+import statsmodels.formula.api as smf
+from scipy.optimize import minimize
+from scipy.stats import f as f_distribution
+from statsmodels.stats.anova import anova_lm
+from statsmodels.stats.outliers_influence import OLSInfluence, variance_inflation_factor
+
+PAPER_CONCLUSIONS = (
+    ('i', 'The external load contributes most to settling time.', 'Ts', ('m',)),
+    ('ii', 'Supply pressure contributes most to maximum overshoot and ITAE.', ('OS', 'ITAE'),
+     ('Ps',)),
+    ('iii', 'The cylinder bore (cross-sectional area) contributes most to the maximum force.',
+     'Fmax', ('d',)),
+)
+
+
+def _safe(names):
+    """Formula-safe column names (a factor called C would clash with patsy's C())."""
+    return {name: f'x{i}' for i, name in enumerate(names)}
+
+
+def anova_main_effects(table: pd.DataFrame, factor_names, response: str) -> dict:
+    """Main-effects ANOVA with categorical factors (the paper's Tables 5-8).
+
+    Returns ``{'rows': [{source, df, ss, ms, f, p, contribution_pct}], 'r_squared'}`` with
+    sources the factors, ``error`` and ``total``.
+    """
+    names = _safe(factor_names)
+    data = table[[*factor_names, response]].rename(columns={**names, response: 'y'})
+    formula = 'y ~ ' + ' + '.join(f'C({names[f]})' for f in factor_names)
+    model = smf.ols(formula, data=data).fit()
+    aov = anova_lm(model, typ=1)
+    total_ss = float(((data['y'] - data['y'].mean()) ** 2).sum())
+    rows = []
+    for factor in factor_names:
+        entry = aov.loc[f'C({names[factor]})']
+        rows.append(_row(factor, entry['df'], entry['sum_sq'], entry['F'], entry['PR(>F)'],
+                         total_ss))
+    residual = aov.loc['Residual']
+    rows.append(_row('error', residual['df'], residual['sum_sq'], None, None, total_ss))
+    rows.append({'source': 'total', 'df': int(len(data) - 1), 'ss': total_ss, 'ms': None,
+                 'f': None, 'p': None, 'contribution_pct': 100.0 if total_ss > 0 else None})
+    return {'rows': rows, 'r_squared': float(model.rsquared)}
+
+
+def _row(source, df, ss, f, p, total_ss):
+    return {'source': source, 'df': int(df), 'ss': float(ss), 'ms': float(ss / df),
+            'f': _num(f), 'p': _num(p),
+            'contribution_pct': float(100.0 * ss / total_ss) if total_ss > 0 else None}
+
+
+def _num(value):
+    return None if value is None or not math.isfinite(float(value)) else float(value)
+
+
+def linear_coding(factor):
+    """(centre, half range) of Minitab's coding: coded = (x - centre) / half range."""
+    return (factor.low + factor.high) / 2.0, (factor.high - factor.low) / 2.0
+
+
+def quadratic_terms(names):
+    """Patsy terms of the full quadratic model in ``names``, grouped as Minitab groups them."""
+    return {
+        'Linear': list(names),
+        'Square': [f'I({n} ** 2)' for n in names],
+        '2-Way Interaction': [f'{a}:{b}' for a, b in itertools.combinations(names, 2)],
+    }
+
+
+def _fit(data, terms):
+    return smf.ols('y ~ ' + ' + '.join(terms), data=data).fit()
+
+
+def response_surface(table: pd.DataFrame, factors, response: str) -> dict:
+    """Full second-order RSM in coded units (see module docstring)."""
+    names = _safe([f.name for f in factors])
+    coded = pd.DataFrame({names[f.name]: (table[f.name] - linear_coding(f)[0])
+                          / linear_coding(f)[1] for f in factors})
+    coded['y'] = table[response].to_numpy(dtype=float)
+    groups = quadratic_terms(list(names.values()))
+    all_terms = [t for ts in groups.values() for t in ts]
+    if len(coded) <= len(all_terms) + 1:
+        raise ValueError(f'{response}: {len(coded)} runs cannot fit the {len(all_terms) + 1} '
+                         'terms of a full quadratic model with an error estimate')
+    model = _fit(coded, all_terms)
+    pretty = {v: k for k, v in names.items()}
+
+    def label(term):
+        for safe, name in sorted(pretty.items(), key=lambda kv: -len(kv[0])):
+            term = term.replace(safe, name)
+        return term.replace('I(', '').replace(' ** 2)', '^2').replace(':', '*')
+
+    exog = model.model.exog
+    coefficients = []
+    for i, term in enumerate(model.model.exog_names):
+        vif = None if term == 'Intercept' else float(variance_inflation_factor(exog, i))
+        coefficients.append({'term': 'Constant' if term == 'Intercept' else label(term),
+                             'coef': float(model.params[term]), 'se': float(model.bse[term]),
+                             't': _num(model.tvalues[term]), 'p': _num(model.pvalues[term]),
+                             'vif': vif})
+    sse, dfe = float(model.ssr), float(model.df_resid)
+    total_ss = float(model.centered_tss)
+    anova = [{'source': 'Model', 'df': int(model.df_model), 'ss': total_ss - sse}]
+    for group, terms in groups.items():
+        reduced = _fit(coded, [t for t in all_terms if t not in terms])
+        anova.append({'source': group, 'df': len(terms), 'ss': float(reduced.ssr) - sse})
+        for term in terms:
+            single = _fit(coded, [t for t in all_terms if t != term])
+            anova.append({'source': '  ' + label(term), 'df': 1, 'ss': float(single.ssr) - sse})
+    anova.append({'source': 'Error', 'df': int(dfe), 'ss': sse})
+    lack_of_fit = _lack_of_fit(coded, list(names.values()), sse, dfe)
+    anova += lack_of_fit
+    anova.append({'source': 'Total', 'df': int(len(coded) - 1), 'ss': total_ss})
+    mse = sse / dfe
+    pure_error = next((row for row in anova if row['source'] == 'Pure Error'), None)
+    for row in anova:
+        row['ms'] = None if row['source'] == 'Total' else row['ss'] / row['df']
+    for row in anova:
+        row['f'] = row['p'] = None
+        if row['source'] in ('Error', 'Total', 'Pure Error'):
+            continue
+        denominator, denominator_df = ((pure_error['ms'], pure_error['df'])
+                                       if row['source'] == 'Lack-of-Fit' else (mse, dfe))
+        if denominator > 0:
+            row['f'] = row['ms'] / denominator
+            row['p'] = float(f_distribution.sf(row['f'], row['df'], denominator_df))
+    hat = OLSInfluence(model).hat_matrix_diag
+    press = float(np.sum((model.resid / (1.0 - hat)) ** 2))
+    summary = {'S': math.sqrt(mse), 'r_squared': float(model.rsquared),
+               'r_squared_adj': float(model.rsquared_adj),
+               'r_squared_pred': 1.0 - press / total_ss if total_ss > 0 else None,
+               'press': press}
+    actual = pd.DataFrame({names[f.name]: table[f.name].to_numpy(dtype=float) for f in factors})
+    actual['y'] = coded['y']
+    uncoded = _fit(actual, all_terms)
+    equation = ' + '.join(f'{uncoded.params[t]:.6g} {label(t)}'.strip() if t != 'Intercept'
+                          else f'{uncoded.params[t]:.6g}' for t in uncoded.model.exog_names)
+    return {
+        'coding': {f.name: {'centre': linear_coding(f)[0], 'half_range': linear_coding(f)[1]}
+                   for f in factors},
+        'coefficients': coefficients,
+        'anova': anova,
+        'summary': summary,
+        'equation_uncoded': f'{response} = {equation}',
+        'stationary_point': _canonical(model, list(names.values()), factors),
+        '_model': model,
+    }
+
+
+def _lack_of_fit(coded, names, sse, dfe):
+    groups = coded.groupby(names)['y']
+    pure_ss = float(groups.apply(lambda g: ((g - g.mean()) ** 2).sum()).sum())
+    pure_df = int(len(coded) - groups.ngroups)
+    if pure_df <= 0:
+        return []
+    return [{'source': 'Lack-of-Fit', 'df': int(dfe - pure_df), 'ss': sse - pure_ss},
+            {'source': 'Pure Error', 'df': pure_df, 'ss': pure_ss}]
+
+
+def _canonical(model, names, factors):
+    """Stationary point x_s = -B^-1 b / 2 and the eigenvalues of B (coded units)."""
+    k = len(names)
+    b = np.array([model.params[n] for n in names])
+    quadratic = np.zeros((k, k))
+    for i, name in enumerate(names):
+        quadratic[i, i] = model.params[f'I({name} ** 2)']
+    for (i, a), (j, c) in itertools.combinations(enumerate(names), 2):
+        quadratic[i, j] = quadratic[j, i] = model.params[f'{a}:{c}'] / 2.0
+    eigenvalues = np.linalg.eigvalsh(quadratic)
+    try:
+        point = -0.5 * np.linalg.solve(quadratic, b)
+    except np.linalg.LinAlgError:
+        return {'kind': 'none (singular quadratic part)', 'eigenvalues': eigenvalues.tolist()}
+    kind = ('maximum' if np.all(eigenvalues < 0) else 'minimum' if np.all(eigenvalues > 0)
+            else 'saddle')
+    value = float(model.predict(pd.DataFrame([dict(zip(names, point, strict=True))]))[0])
+    return {'kind': kind, 'eigenvalues': eigenvalues.tolist(),
+            'coded': dict(zip([f.name for f in factors], point.tolist(), strict=True)),
+            'actual': {f.name: float(linear_coding(f)[0] + p * linear_coding(f)[1])
+                       for f, p in zip(factors, point, strict=True)},
+            'predicted': value,
+            'inside_design': bool(np.all(np.abs(point) <= 1.0))}
+
+
+def quadratic_row(point, exog_names, names) -> np.ndarray:
+    """The model-matrix row of a coded point for terms named as ``quadratic_terms`` names them
+    (evaluated directly: the optimiser calls this thousands of times, patsy is too slow)."""
+    values = dict(zip(names, point, strict=True))
+    row = np.empty(len(exog_names))
+    for i, term in enumerate(exog_names):
+        if term == 'Intercept':
+            row[i] = 1.0
+        elif term.startswith('I('):
+            row[i] = values[term[2:].split(' ')[0]] ** 2
+        elif ':' in term:
+            a, b = term.split(':')
+            row[i] = values[a] * values[b]
+        else:
+            row[i] = values[term]
+    return row
+
+
+DEFAULT_GOALS = {'Ts': 'minimize', 'OS': 'minimize', 'ITAE': 'minimize', 'Fmax': 'maximize'}
+
+
+def _desirability(value, goal, low, high, target, weight):
+    if goal == 'minimize':
+        ratio = (high - value) / (high - low)
+    elif goal == 'maximize':
+        ratio = (value - low) / (high - low)
+    else:
+        ratio = ((value - low) / (target - low) if value <= target
+                 else (high - value) / (high - target))
+    return float(np.clip(ratio, 0.0, 1.0) ** weight)
+
+
+def desirability_optimum(surfaces: dict, table: pd.DataFrame, factors, goals=None,
+                         starts: int = 20, seed: int = 0) -> dict:
+    """Derringer-Suich optimum over the coded box [-1, 1]^k.
+
+    ``goals``: response -> {goal: minimize|maximize|target, low, high, target, weight,
+    importance}; bounds default to the observed range. Multi-start L-BFGS-B.
+    """
+    goals = {r: dict(g) if isinstance(g, dict) else {'goal': g}
+             for r, g in (goals or {r: g for r, g in DEFAULT_GOALS.items()
+                                    if r in surfaces}).items()}
+    for response, goal in goals.items():
+        observed = table[response].to_numpy(dtype=float)
+        goal.setdefault('low', float(np.min(observed)))
+        goal.setdefault('high', float(np.max(observed)))
+        goal.setdefault('target', (goal['low'] + goal['high']) / 2.0)
+        goal.setdefault('weight', 1.0)
+        goal.setdefault('importance', 1.0)
+        if goal['goal'] not in ('minimize', 'maximize', 'target'):
+            raise ValueError(f"{response}: goal {goal['goal']!r} must be minimize, maximize or "
+                             'target')
+        if not goal['low'] < goal['high']:
+            raise ValueError(f'{response}: desirability needs low < high, got {goal}')
+    names = list(_safe([f.name for f in factors]).values())
+    importance = sum(g['importance'] for g in goals.values())
+
+    models = {r: (surfaces[r]['_model'].model.exog_names,
+                  surfaces[r]['_model'].params.to_numpy()) for r in goals}
+
+    def composite(point):
+        total = 0.0
+        for response, goal in goals.items():
+            exog_names, params = models[response]
+            value = float(quadratic_row(point, exog_names, names) @ params)
+            d = _desirability(value, goal['goal'], goal['low'], goal['high'], goal['target'],
+                              goal['weight'])
+            if d <= 0.0:
+                return 0.0
+            total += goal['importance'] * math.log(d)
+        return math.exp(total / importance)
+
+    rng = np.random.default_rng(seed)
+    k = len(factors)
+    candidates = [np.array(p, dtype=float) for p in itertools.product((-1.0, 0.0, 1.0), repeat=k)]
+    candidates += list(rng.uniform(-1.0, 1.0, size=(starts, k)))
+    best = max(candidates, key=composite)
+    for start in sorted(candidates, key=composite, reverse=True)[:starts]:
+        result = minimize(lambda p: -composite(p), start, method='L-BFGS-B',
+                          bounds=[(-1.0, 1.0)] * k)
+        if -result.fun > composite(best):
+            best = result.x
+    frame = pd.DataFrame([dict(zip(names, best, strict=True))])
+    predictions = {}
+    for response, goal in goals.items():
+        summary = surfaces[response]['_model'].get_prediction(frame).summary_frame(alpha=0.05)
+        value = float(summary['mean'].iloc[0])
+        predictions[response] = {
+            'predicted': value,
+            'prediction_interval_95': [float(summary['obs_ci_lower'].iloc[0]),
+                                       float(summary['obs_ci_upper'].iloc[0])],
+            'desirability': _desirability(value, goal['goal'], goal['low'], goal['high'],
+                                          goal['target'], goal['weight']),
+            'goal': goal,
+        }
+    return {'coded': dict(zip([f.name for f in factors], best.tolist(), strict=True)),
+            'actual': {f.name: float(linear_coding(f)[0] + c * linear_coding(f)[1])
+                       for f, c in zip(factors, best, strict=True)},
+            'responses': predictions, 'composite_desirability': composite(best)}
+
+
+def contributions(anova: dict) -> dict:
+    """%C per factor (no error/total) from an ``anova_main_effects`` result."""
+    return {row['source']: row['contribution_pct'] for row in anova['rows']
+            if row['source'] not in ('error', 'total')}
+
+
+def compare_with_paper(ours: dict, paper: dict) -> dict:
+    """Side by side per response and a verdict on each conclusion of the paper.
+
+    ``ours`` and ``paper``: response -> ``anova_main_effects`` result.
+    """
+    per_response = {}
+    for response in ours:
+        if response not in paper:
+            continue
+        mine, theirs = contributions(ours[response]), contributions(paper[response])
+        per_response[response] = {
+            'contribution_pct': {'rig': mine, 'paper': theirs},
+            'ranking': {'rig': sorted(mine, key=mine.get, reverse=True),
+                        'paper': sorted(theirs, key=theirs.get, reverse=True)},
+            'dominant': {'rig': max(mine, key=mine.get), 'paper': max(theirs, key=theirs.get)},
+        }
+    verdicts = []
+    for number, text, responses, expected in PAPER_CONCLUSIONS:
+        responses = (responses,) if isinstance(responses, str) else responses
+        found = {r: per_response[r]['dominant'] for r in responses if r in per_response}
+        holds_rig = bool(found) and all(d['rig'] in expected for d in found.values())
+        holds_paper = bool(found) and all(d['paper'] in expected for d in found.values())
+        verdicts.append({'conclusion': number, 'text': text,
+                         'dominant_factor': found,
+                         'holds_on_rig': holds_rig, 'holds_in_paper_table4': holds_paper})
+    return {'responses': per_response, 'conclusions': verdicts}

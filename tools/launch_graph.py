@@ -1,0 +1,84 @@
+"""Start the rig's node graph (plant in lockstep, controller, experiment) and wait for the
+experiment to finish; the host's stand-in for a launch file (ros2 launch is not on PyPI).
+
+    python tools/launch_graph.py --results results [--design FILE] [--duration S]
+        [--clock-mode lockstep|realtime]
+
+Every node is started as `ros2 run PKG EXE`, exactly as in the container. SIGINT or SIGTERM stops
+all of them; when the experiment ends, the plant and controller are stopped. The exit status is
+the experiment's.
+"""
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+
+STOP_TIMEOUT = 5.0  # [s] after SIGINT before SIGKILL
+
+
+def ros2_run(package, executable, *ros_args, log=None):
+    """Start `ros2 run PACKAGE EXECUTABLE --ros-args ...` in its own process group."""
+    command = ['ros2', 'run', package, executable]
+    if ros_args:
+        command += ['--ros-args', *ros_args]
+    return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT if log else None,
+                            start_new_session=True)
+
+
+def stop(process):
+    """SIGINT, then SIGKILL if the node has not exited within STOP_TIMEOUT."""
+    if process.poll() is not None:
+        return process.returncode
+    os.killpg(process.pid, signal.SIGINT)
+    try:
+        return process.wait(STOP_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        return process.wait()
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--results', default='results')
+    parser.add_argument('--design', default='full_factorial')
+    parser.add_argument('--duration', type=float, default=8.0)
+    parser.add_argument('--clock-mode', default='lockstep', choices=('lockstep', 'realtime'))
+    options = parser.parse_args(argv)
+    os.makedirs(options.results, exist_ok=True)
+    logs = open(os.path.join(options.results, 'nodes.log'), 'ab')  # noqa: SIM115
+    peers = [ros2_run('pneu_plant', 'plant', '-p', f'clock_mode:={options.clock_mode}',
+                      log=logs),
+             ros2_run('pneu_fuzzy_controller', 'controller', log=logs)]
+    experiment = ros2_run('pneu_experiment', 'experiment',
+                          '-p', f'results_dir:={options.results}',
+                          '-p', f'design:={options.design}',
+                          '-p', f'duration:={options.duration}')
+
+    def forward(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, forward)
+    status = 1
+    try:
+        while experiment.poll() is None:
+            for peer in peers:
+                if peer.poll() is not None:
+                    print(f'launch_graph: {peer.args[2:4]} exited with {peer.returncode}; see '
+                          f'{logs.name}', file=sys.stderr)
+            time.sleep(0.2)
+        status = experiment.returncode
+    except KeyboardInterrupt:
+        stop(experiment)
+        status = 130
+    finally:
+        for peer in peers:
+            stop(peer)
+        logs.close()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
