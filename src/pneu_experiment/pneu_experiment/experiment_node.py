@@ -108,35 +108,52 @@ class ExperimentNode(Node):
 
     # -- recording ----------------------------------------------------------------------------
     def _recorder_for(self, topic):
+        stamped = topic != messages.SETPOINT_TOPIC
+
         def record_callback(data: bytes):
             if topic == messages.STATE_TOPIC:
-                stamp_ns, position, _, force = messages.joint_state_values(
-                    deserialize_message(data, JointState))
                 self.last_state_wall = time.monotonic()
-                if self.start_ns is None or stamp_ns < self.start_ns:
-                    return
+            if self.recorder is None or self.start_ns is None:
+                return
+            stamp_ns = recording.cdr_header_stamp(data) if stamped else self.last_state_ns
+            if stamp_ns is None or stamp_ns < self.start_ns:
+                return  # before the trial (a late message of the previous one)
+            if topic == messages.STATE_TOPIC:
                 if self.last_state_ns is not None and stamp_ns <= self.last_state_ns:
                     return  # a state re-published while the plant waited: seen already
                 self.last_state_ns = stamp_ns
                 if stamp_ns < self.end_ns:  # the record is [start, start + duration)
+                    _, position, _, force = messages.joint_state_values(
+                        deserialize_message(data, JointState))
                     self.samples.append((stamp_ns, position, force))
-            if self.recorder is not None and self.last_state_ns is not None:
-                self.recorder.write(topic, self.last_state_ns, data, self.last_state_ns)
+            self.recorder.write(topic, stamp_ns, data, stamp_ns)
 
         return record_callback
 
     # -- talking to the peers -----------------------------------------------------------------
+    def _spin_once(self, timeout: float) -> None:
+        if ros_runtime.stop_requested():
+            raise KeyboardInterrupt
+        rclpy.spin_once(self, timeout_sec=timeout)
+
     def _wait(self, future, what: str):
-        rclpy.spin_until_future_complete(self, future, timeout_sec=self.peer_timeout)
+        deadline = time.monotonic() + self.peer_timeout
+        while not future.done() and time.monotonic() < deadline:
+            self._spin_once(ros_runtime.POLL_PERIOD)
         if not future.done():
             raise PeerError(f'no reply to {what} within {self.peer_timeout:g} s: is the node '
                             'running?')
         return future.result()
 
+    def _wait_until(self, ready, what: str) -> None:
+        deadline = time.monotonic() + self.peer_timeout
+        while not ready():
+            if time.monotonic() > deadline:
+                raise PeerError(f'{what} not available after {self.peer_timeout:g} s')
+            self._spin_once(ros_runtime.POLL_PERIOD)
+
     def _call(self, client, request, what: str):
-        if not client.wait_for_service(timeout_sec=self.peer_timeout):
-            raise PeerError(f'service {client.srv_name} not available after '
-                            f'{self.peer_timeout:g} s ({what})')
+        self._wait_until(client.service_is_ready, f'service {client.srv_name} ({what})')
         return self._wait(client.call_async(request), what)
 
     def hold_plant(self, hold: bool) -> None:
@@ -145,8 +162,8 @@ class ExperimentNode(Node):
 
     def set_factors(self, params) -> str | None:
         """Set the trial's plant parameters atomically; return the rejection reason, if any."""
-        if not self.plant_parameters.wait_for_services(timeout_sec=self.peer_timeout):
-            raise PeerError('the plant\'s parameter services are not available')
+        self._wait_until(self.plant_parameters.services_are_ready,
+                         'the plant\'s parameter services')
         changes = [Parameter(f.parameter, value=float(getattr(params, f.parameter)))
                    for f in self.design.factors]
         result = self._wait(self.plant_parameters.set_parameters_atomically(changes),
@@ -169,7 +186,7 @@ class ExperimentNode(Node):
             if time.monotonic() > deadline:
                 raise PeerError(f'the controller reports {answer.message!r}, not {wanted}')
             self.setpoint_publisher.publish(messages.setpoint_message(self.setpoint))
-            rclpy.spin_once(self, timeout_sec=0.05)
+            self._spin_once(0.05)
 
     # -- the experiment -----------------------------------------------------------------------
     def run(self) -> int:
@@ -211,8 +228,8 @@ class ExperimentNode(Node):
     def _plant_params_now(self):
         """The plant's current parameters, as the base every trial changes its factors on."""
         names = [f.name for f in dataclasses.fields(PlantParams)]
-        if not self.plant_parameters.wait_for_services(timeout_sec=self.peer_timeout):
-            raise PeerError('the plant\'s parameter services are not available')
+        self._wait_until(self.plant_parameters.services_are_ready,
+                         'the plant\'s parameter services')
         reply = self._wait(self.plant_parameters.get_parameters(names),
                            'reading the plant parameters')
         values = {n: parameter_value_to_python(v)
@@ -249,7 +266,7 @@ class ExperimentNode(Node):
         self.recorder.write(messages.SETPOINT_TOPIC, start_ns, _serialize_setpoint(self.setpoint),
                             start_ns)
         while self.last_state_ns is None or self.last_state_ns < self.end_ns - TICK_NS:
-            rclpy.spin_once(self, timeout_sec=0.1)
+            self._spin_once(0.1)
             if time.monotonic() - self.last_state_wall > self.peer_timeout:
                 self.hold_plant(True)
                 raise PeerError(f'trial {trial}: no piston state for {self.peer_timeout:g} s')
@@ -277,7 +294,7 @@ def main(args=None):
         node = ExperimentNode()
         status = node.run()
     except (KeyboardInterrupt, ExternalShutdownException):
-        status = 130
+        pass  # a stop by the user: completed trials are saved, the run can resume
     except ValueError as error:
         print(f'experiment: {error}', file=sys.stderr)
         status = 2

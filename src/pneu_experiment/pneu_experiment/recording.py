@@ -10,6 +10,7 @@ a ``trial`` metadata record (trial number, factors, setpoint, start stamp).
 from __future__ import annotations
 
 import re
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,7 @@ _QOS_TEMPLATE = ('- history: 1\n  depth: {depth}\n  reliability: 1\n  durability
                  '    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n'
                  '  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n'
                  '  avoid_ros_namespace_conventions: false\n')
-STREAM_QOS_YAML = _QOS_TEMPLATE.format(depth=10, durability=2)  # reliable, volatile
+STREAM_QOS_YAML = _QOS_TEMPLATE.format(depth=1000, durability=2)  # reliable, volatile
 LATCHED_QOS_YAML = _QOS_TEMPLATE.format(depth=1, durability=1)  # reliable, transient local
 
 
@@ -74,6 +75,17 @@ def message_definition(type_name: str) -> str:
         parts.append(f'{SEPARATOR}\nMSG: {dependency.replace("/msg/", "/")}\n{text}')
         queue += _dependencies(text, dependency.split('/')[0])
     return '\n'.join(parts)
+
+
+def cdr_header_stamp(data: bytes) -> int:
+    """Header stamp [ns] of a serialized message whose first field is a std_msgs/Header.
+
+    CDR: a 4-byte encapsulation header (byte 1 is 1 for little endian), then the stamp's int32
+    sec and uint32 nanosec; reading them avoids deserializing every recorded message.
+    """
+    endian = '<' if data[1] == 1 else '>'
+    sec, nanosec = struct.unpack_from(f'{endian}iI', data, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 class McapRecorder:
@@ -146,6 +158,9 @@ def read_trial(path) -> tuple[dict, dict]:
         raise ValueError(f'{path}: no piston joint states recorded')
     stamps = np.array(sorted(joints), dtype=np.int64)
     start = int(metadata.get('start_stamp_ns', stamps[0]))
+    if 'duration' in metadata:  # the trial is [start, start + duration) of plant time
+        end = start + int(round(float(metadata['duration']) * 1e9))
+        stamps = stamps[(stamps >= start) & (stamps < end)]
     values = np.array([joints[s] for s in stamps])
     arrays = {
         't': (stamps - start) * 1e-9,

@@ -150,7 +150,7 @@ def main(args=None):
     node = None
     try:
         node = ControllerNode()
-        rclpy.spin(node)
+        ros_runtime.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -21,8 +21,9 @@ The three state messages of one tick carry the same header stamp, the plant's ti
 echoes the stamp of the state it was computed from: lockstep uses it to know the answer has
 come, and ``plant time now - answered stamp`` is the loop latency.
 
-QoS: reliable, keep last 10, volatile for state and command (a lost message would stall the
-lockstep loop; depth 10 absorbs bursts without queueing stale commands for long); the setpoint
+QoS: reliable, keep last 1000, volatile for state and command: a lost message would stall the
+lockstep loop, and a recorder that falls behind for up to a second (1000 ticks) must still get
+every sample (the writer keeps that much history for a slow reliable reader); the setpoint
 is reliable and transient-local with depth 1, so a controller started later still gets it.
 """
 
@@ -44,7 +45,7 @@ JOINT_NAME = 'piston'
 VALVE_NAME = 'valve'
 FRAME_ID = 'cylinder'
 
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 SETPOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,

@@ -251,7 +251,7 @@ def main(args=None):
     node = None
     try:
         node = PlantNode()
-        rclpy.spin(node)
+        ros_runtime.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as error:  # invalid parameters at start: say which, exit non-zero

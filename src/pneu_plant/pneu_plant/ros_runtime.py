@@ -1,23 +1,46 @@
-"""Process start-up shared by the rig's nodes: rclpy with SIGINT and SIGTERM both ending spin.
+"""Process start-up and spinning shared by the rig's nodes: SIGINT and SIGTERM both stop a node
+cleanly.
 
-rclpy's own handler shuts the context down from the signal, so a callback that is publishing at
-that moment fails with "publisher's context is invalid". Here both signals raise
-KeyboardInterrupt in the main thread instead: spin unwinds, and each node's ``main`` destroys
-its node and shuts rclpy down in order (the Jazzy pattern).
+rclpy's own handler shuts the context down from inside the signal, so a callback publishing at
+that moment fails with "publisher's context is invalid"; raising from a Python handler instead
+can land inside rclpy's C++ calls. Here the signals only set a flag; ``spin`` checks it between
+callbacks (waiting at most ``POLL_PERIOD``), and each node's ``main`` then destroys the node and
+shuts rclpy down in order (the Jazzy pattern).
 """
 
 import signal
+import threading
 
 import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+POLL_PERIOD = 0.05  # [s] longest a stop request waits for the executor
+_stop = threading.Event()
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+def _request_stop(signum, frame):
+    _stop.set()
 
 
 def init(args=None) -> None:
     """``rclpy.init`` for a node process that stops cleanly on SIGINT and SIGTERM."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _request_stop)
+    signal.signal(signal.SIGTERM, _request_stop)
+
+
+def stop_requested() -> bool:
+    """True once SIGINT or SIGTERM arrived (or rclpy was shut down)."""
+    return _stop.is_set() or not rclpy.ok()
+
+
+def spin(node) -> None:
+    """Run the node's callbacks until a stop is requested."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not stop_requested():
+            executor.spin_once(timeout_sec=POLL_PERIOD)
+    finally:
+        executor.remove_node(node)

@@ -1,0 +1,108 @@
+"""The node graph over real topics: plant and controller as `ros2 run` processes.
+
+The lockstep graph must give exactly what the batch path gives (same plant and controller code,
+same stepping), the MCAP replay must give the same metrics again, bad parameters must be
+rejected over the parameter service, and a dead peer must end the experiment with a clear
+message instead of a hang.
+"""
+
+import subprocess
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+import rclpy
+from launch_graph import ros2_run, stop
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+from pneu_experiment import analyze
+from pneu_experiment.batch import run_design
+from pneu_experiment.design import Design
+from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
+from pneu_plant.model import PlantParams
+
+pytestmark = pytest.mark.graph
+DURATION = 1.0  # [s] of plant time per trial
+
+
+@pytest.fixture(scope='module')
+def graph(tmp_path_factory):
+    logs = open(tmp_path_factory.mktemp('logs') / 'nodes.log', 'wb')  # noqa: SIM115
+    nodes = [ros2_run('pneu_plant', 'plant', '-p', 'clock_mode:=lockstep', log=logs),
+             ros2_run('pneu_fuzzy_controller', 'controller', log=logs)]
+    time.sleep(2.0)
+    yield nodes
+    for node in nodes:
+        assert stop(node) == 0
+    logs.close()
+
+
+def test_lockstep_graph_equals_the_batch_path(graph, tmp_path):
+    design_path = tmp_path / 'design.csv'
+    pd.DataFrame({'trial': [1, 2], 'm': [3.0, 10.0], 'Ps': [0.6, 0.4],
+                  'd': [0.025, 0.05]}).to_csv(design_path, index=False)
+    results = tmp_path / 'results'
+    run = subprocess.run(['ros2', 'run', 'pneu_experiment', 'experiment', '--ros-args',
+                          '-p', f'design:={design_path}', '-p', f'duration:={DURATION}',
+                          '-p', f'results_dir:={results}', '-p', 'analyze:=false'],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    graph_table = pd.read_csv(results / 'trials.csv')
+    batch_table, _ = run_design(Design.from_csv(design_path), PlantParams.default(),
+                                FuzzyPD.default(), duration=DURATION)
+    for column in ('Ts', 'OS', 'ITAE', 'Fmax', 'ess'):
+        np.testing.assert_allclose(graph_table[column], batch_table[column], rtol=1e-9,
+                                   atol=1e-12, err_msg=column)
+    replayed, trajectories = analyze.replay(sorted((results / 'mcap').glob('*.mcap')),
+                                            ['m', 'Ps', 'd'])
+    for column in ('Ts', 'OS', 'ITAE', 'Fmax'):
+        np.testing.assert_allclose(replayed[column], graph_table[column], rtol=1e-12)
+    assert len(trajectories[1]['t']) == int(DURATION * 1000)
+    assert not np.isnan(trajectories[1]['P1']).any()
+
+
+def test_plant_rejects_bad_parameters_as_a_whole(graph):
+    rclpy.init()
+    node = rclpy.create_node('parameter_probe')
+    try:
+        client = AsyncParameterClient(node, 'plant')
+        assert client.wait_for_services(timeout_sec=10.0)
+
+        def set_atomically(*changes):
+            future = client.set_parameters_atomically(
+                [Parameter(n, value=v) for n, v in changes])
+            rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+            return future.result().result
+
+        def load_mass():
+            future = client.get_parameters(['load_mass'])
+            rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+            return future.result().values[0].double_value
+
+        before = load_mass()
+        result = set_atomically(('load_mass', before + 2.0), ('breakaway_force', 0.1))
+        assert not result.successful
+        assert 'breakaway_force = 0.1 N must be >= coulomb_friction' in result.reason
+        assert load_mass() == before  # nothing of the rejected change was applied
+        result = set_atomically(('bore', -0.01))
+        assert not result.successful and 'bore' in result.reason and '-0.01' in result.reason
+        assert set_atomically(('load_mass', before + 2.0)).successful
+        assert load_mass() == before + 2.0
+        assert set_atomically(('load_mass', before)).successful
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+
+
+def test_a_dead_plant_ends_the_experiment_clearly(tmp_path):
+    start = time.monotonic()
+    run = subprocess.run(['ros2', 'run', 'pneu_experiment', 'experiment', '--ros-args',
+                          '-p', 'plant_node:=no_such_plant', '-p', 'peer_timeout:=1.0',
+                          '-p', f'results_dir:={tmp_path}', '-p', 'analyze:=false'],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 3
+    assert 'no_such_plant' in run.stdout + run.stderr
+    assert 'run again to resume' in run.stdout + run.stderr
+    assert time.monotonic() - start < 30

@@ -1,0 +1,41 @@
+"""The plant's 1 ms stepper against scipy's Radau (rtol 1e-9) on the plant's own rhs.
+
+All 27 corners of the design, three open-loop voltage profiles of 2 s each. Tolerances of the
+issue: 0.1 mm in position, 0.5 % of the supply pressure in either chamber. The stepper is first
+order with 20 substeps per tick (50 us): measured errors are about 0.04 mm and 0.05 %.
+"""
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pytest
+from reference import radau_trajectory
+
+from pneu_plant.model import Plant, PlantParams
+
+TICKS = 2000
+TIME = np.arange(TICKS) * 1e-3
+PROFILES = {
+    'steps': np.select([TIME < 0.4, TIME < 1.0, TIME < 1.5], [4.0, 0.8, 2.5], 3.2),
+    'ramp': np.clip(2.5 + 2.0 * np.sin(np.pi * TIME / 2.0) * (TIME < 1.2)
+                    - 2.0 * (TIME - 1.2) * (TIME >= 1.2), 0.0, 5.0),
+    'chirp': 2.5 + 0.6 * np.sin(2 * np.pi * (0.5 + 2.0 * TIME) * TIME),
+}
+CORNERS = [pytest.param(m, ps, d, id=f'm{m:g}-Ps{ps:g}-d{d * 1e3:g}')
+           for m, ps, d in itertools.product((3.0, 5.0, 10.0), (0.2, 0.4, 0.6),
+                                             (0.006, 0.025, 0.05))]
+
+
+@pytest.mark.parametrize('profile', list(PROFILES))
+@pytest.mark.parametrize('load_mass, supply_mpa, bore', CORNERS)
+def test_stepper_matches_radau(load_mass, supply_mpa, bore, profile):
+    params = dataclasses.replace(PlantParams.default(), load_mass=load_mass,
+                                 supply_pressure=supply_mpa * 1e6, bore=bore)
+    plant = Plant(params)
+    voltages = PROFILES[profile]
+    ours = plant.simulate(plant.initial_state(), voltages)
+    reference = radau_trajectory(plant, plant.initial_state(), voltages)
+    assert np.max(np.abs(ours[:, 0] - reference[:, 0])) <= 0.1e-3
+    assert np.max(np.abs(ours[:, 2:4] - reference[:, 2:4])) <= 0.005 * params.supply_pressure
+    assert np.ptp(ours[:, 0]) > 1e-3  # the profile really moves the piston
