@@ -88,6 +88,7 @@ class ExperimentNode(Node):
         self.setpoint = value('setpoint').value
         self.peer_timeout = value('peer_timeout').value
         plant, controller = value('plant_node').value, value('controller_node').value
+        self.plant_name = plant
 
         self.enable_client = self.create_client(SetBool, f'{plant}/enable')
         self.reset_client = self.create_client(Trigger, f'{plant}/reset')
@@ -163,7 +164,7 @@ class ExperimentNode(Node):
     def set_factors(self, params) -> str | None:
         """Set the trial's plant parameters atomically; return the rejection reason, if any."""
         self._wait_until(self.plant_parameters.services_are_ready,
-                         'the plant\'s parameter services')
+                         f'the parameter services of node {self.plant_name!r}')
         changes = [Parameter(f.parameter, value=float(getattr(params, f.parameter)))
                    for f in self.design.factors]
         result = self._wait(self.plant_parameters.set_parameters_atomically(changes),
@@ -229,7 +230,7 @@ class ExperimentNode(Node):
         """The plant's current parameters, as the base every trial changes its factors on."""
         names = [f.name for f in dataclasses.fields(PlantParams)]
         self._wait_until(self.plant_parameters.services_are_ready,
-                         'the plant\'s parameter services')
+                         f'the parameter services of node {self.plant_name!r}')
         reply = self._wait(self.plant_parameters.get_parameters(names),
                            'reading the plant parameters')
         values = {n: parameter_value_to_python(v)
