@@ -67,7 +67,8 @@ def skfuzzy_system():
     rules = [control.Rule(e[fis.inputs[0].terms[r.antecedent[0] - 1].name]
                           & de[fis.inputs[1].terms[r.antecedent[1] - 1].name],
                           u[fis.output.terms[r.consequent - 1].name]) for r in fis.rules]
-    return control.ControlSystemSimulation(control.ControlSystem(rules))
+    # cache=False: the simulation would otherwise return a cached answer for repeated inputs.
+    return control.ControlSystemSimulation(control.ControlSystem(rules), cache=False)
 
 
 def bench_controller():
