@@ -2,7 +2,8 @@
 this one run next to the absolute times.
 
 * plant: one 1 ms tick (Plant.step, the node's path) per bore: median and p99;
-* batch: the 27-trial design x 8 s through the compiled closed loop, as x real time;
+* batch: the 27-trial design x 8 s through the compiled closed loop (trials in parallel), as x
+  real time, and the same trials one at a time;
 * controller: one scalar inference (FuzzyPD.infer_scalar, the node's path) against scikit-fuzzy's
   ControlSystemSimulation for an equivalent system (same MFs and rules, centroid on a fine
   universe: scikit-fuzzy has no Sugeno inference), same run.
@@ -11,8 +12,10 @@ this one run next to the absolute times.
 import dataclasses
 import time
 
+import numba
 import numpy as np
 
+from pneu_experiment import closed_loop
 from pneu_experiment.batch import run_design
 from pneu_experiment.design import Design
 from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
@@ -38,16 +41,32 @@ def bench_plant():
               f'(target 100 / 250 us)')
 
 
-def bench_batch():
+def bench_batch(repeats=5):
     design, params, controller = Design.paper_full_factorial(), PlantParams.default(), \
         FuzzyPD.default()
-    run_design(design, params, controller, duration=0.01)  # compile
-    start = time.perf_counter()
-    run_design(design, params, controller, duration=8.0)
-    elapsed = time.perf_counter() - start
+    run_design(design, params, controller, duration=0.01)  # compile, start the threads
+    trials = [design.plant_params(params, i) for i in range(len(design.runs))]
+
+    def parallel():
+        run_design(design, params, controller, duration=8.0)
+
+    def serial():  # the same 27 trials one at a time, on one thread
+        for trial in trials:
+            closed_loop.simulate(trial, controller, 0.1, 8.0)
+
+    elapsed = np.median([_seconds(parallel) for _ in range(repeats)])
+    one_thread = np.median([_seconds(serial) for _ in range(repeats)])
     simulated = 27 * 8.0
-    print(f'batch 27 x 8 s: {elapsed:.3f} s wall = {simulated / elapsed:.0f}x real time '
-          '(target >= 1000x)')
+    print(f'batch 27 x 8 s (median of {repeats}): {elapsed:.3f} s wall = '
+          f'{simulated / elapsed:.0f}x real time (target >= 1000x) on '
+          f'{numba.get_num_threads()} threads; one trial at a time {simulated / one_thread:.0f}x, '
+          f'so the threads give {one_thread / elapsed:.2f}x')
+
+
+def _seconds(function):
+    start = time.perf_counter()
+    function()
+    return time.perf_counter() - start
 
 
 def skfuzzy_system():

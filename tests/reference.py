@@ -29,6 +29,14 @@ def radau_trajectory(plant, y0, voltages):
     stroke = plant.params.stroke
     lower, upper = _stop_event(stroke, False), _stop_event(stroke, True)
     y = np.array(y0, dtype=float)
+    # Without a spool lag the spool entry is constant: leave it out, or scipy's finite-difference
+    # Jacobian, seeing a column that never changes, grows its increment until it overflows.
+    n = y.size if plant.params.valve_time_constant > 0.0 else 4
+    spool = y[n:].copy()  # held (unused by rhs when the spool has no lag)
+
+    def rhs(t, state, u):
+        return plant.rhs(t, np.concatenate((state, spool)), u)[:n]
+
     out = np.empty((len(voltages), y.size))
     for k, u in enumerate(voltages):
         t = 0.0
@@ -40,11 +48,11 @@ def radau_trajectory(plant, y0, voltages):
                 events.append(lower)
             if not (y[0] >= stroke and y[1] >= 0.0):
                 events.append(upper)
-            sol = solve_ivp(plant.rhs, (t, TICK), y, method='Radau', rtol=RTOL, atol=ATOL,
+            sol = solve_ivp(rhs, (t, TICK), y[:n], method='Radau', rtol=RTOL, atol=ATOL[:n],
                             args=(float(u),), events=events)
             if sol.status < 0:
                 raise RuntimeError(f'Radau failed at tick {k}: {sol.message}')
-            y = sol.y[:, -1].copy()
+            y[:n] = sol.y[:, -1]
             t = sol.t[-1]
             if sol.status == 1:  # impact: the velocity into the stop is lost
                 y[0] = 0.0 if y[0] < 0.5 * stroke else stroke

@@ -24,10 +24,9 @@ CASES = [
     pytest.param(lambda t: t.assign(Ts=[None if i == 2 else v for i, v in enumerate(t['Ts'])]),
                  "column 'Ts', row 4: empty or NaN", id='nan'),
     pytest.param(lambda t: t.assign(d=0.025), "factor 'd' has a single level", id='one-level'),
-    pytest.param(lambda t: t.iloc[:9].assign(d=[0.006, 0.025, 0.05] * 3,
-                                             m=[3, 5, 10, 5, 10, 3, 10, 3, 5]),
-                 'cannot fit the 10 terms', id='too-few-runs'),
 ]
+# A table too small for a model is not bad input: it loses that model only
+# (tests/test_statistics.py, test_a_design_too_small_for_a_model_loses_that_model_only).
 
 
 @pytest.mark.parametrize('change, needle', CASES)

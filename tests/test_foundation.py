@@ -70,9 +70,10 @@ def test_command_line_tools_answer_help(executable):
                                                  ('pneu_fuzzy_controller', 'controller'),
                                                  ('pneu_experiment', 'experiment')])
 @pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM], ids=['INT', 'TERM'])
-def test_nodes_stop_cleanly_on_signals(package, executable, stop_signal):
+def test_nodes_stop_cleanly_on_signals(package, executable, stop_signal, tmp_path):
+    # In an empty folder: the experiment's default results/ must not be the repository's.
     process = subprocess.Popen(['ros2', 'run', package, executable], stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)
+                               stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
     time.sleep(3.0)
     assert process.poll() is None, process.stdout.read()
     process.send_signal(stop_signal)

@@ -27,18 +27,9 @@ CORNERS = [pytest.param(m, ps, d, id=f'm{m:g}-Ps{ps:g}-d{d * 1e3:g}')
                                              (0.006, 0.025, 0.05))]
 
 
-# Known disagreement, not a step-size effect (it stays at 0.1 / 0.73 mm with 80 substeps): in
-# these two ramp cases the stepper's stick capture and rhs's Karnopp band part ways once the
-# slide slows to rest on the way back. Strict: the day they agree, these fail and must go.
-KNOWN_STICK_MISMATCH = {'m3-Ps0.4-d25-ramp', 'm10-Ps0.2-d25-ramp'}
-
-
 @pytest.mark.parametrize('profile', list(PROFILES))
 @pytest.mark.parametrize('load_mass, supply_mpa, bore', CORNERS)
-def test_stepper_matches_radau(load_mass, supply_mpa, bore, profile, request):
-    if request.node.callspec.id in KNOWN_STICK_MISMATCH:
-        request.applymarker(pytest.mark.xfail(strict=True, reason='stick-capture mismatch '
-                                              'between stepper and rhs (see issue note)'))
+def test_stepper_matches_radau(load_mass, supply_mpa, bore, profile):
     params = dataclasses.replace(PlantParams.default(), load_mass=load_mass,
                                  supply_pressure=supply_mpa * 1e6, bore=bore)
     plant = Plant(params)
@@ -48,3 +39,22 @@ def test_stepper_matches_radau(load_mass, supply_mpa, bore, profile, request):
     assert np.max(np.abs(ours[:, 0] - reference[:, 0])) <= 0.1e-3
     assert np.max(np.abs(ours[:, 2:4] - reference[:, 2:4])) <= 0.005 * params.supply_pressure
     assert np.ptp(ours[:, 0]) > 1e-3  # the profile really moves the piston
+    # The reference itself must respect the stops (an ODE solver resting against a stop is
+    # where a reference goes wrong): 1 um is the creep rhs allows, v_stick * tau = 0.1 um.
+    assert -1e-6 <= reference[:, 0].min() and reference[:, 0].max() <= params.stroke + 1e-6
+
+
+@pytest.mark.parametrize('profile', list(PROFILES))
+@pytest.mark.parametrize('bore', [pytest.param(d, id=f'd{d * 1e3:g}') for d in (0.006, 0.05)])
+def test_stepper_matches_radau_with_spool_lag_and_dead_zone(bore, profile):
+    """The optional valve dynamics (5 ms spool lag, 0.1 V dead zone) against the same reference."""
+    params = dataclasses.replace(PlantParams.default(), bore=bore, valve_time_constant=5e-3,
+                                 valve_dead_zone=0.1)
+    plant = Plant(params)
+    voltages = PROFILES[profile]
+    ours = plant.simulate(plant.initial_state(), voltages)
+    reference = radau_trajectory(plant, plant.initial_state(), voltages)
+    assert np.max(np.abs(ours[:, 0] - reference[:, 0])) <= 0.1e-3
+    assert np.max(np.abs(ours[:, 2:4] - reference[:, 2:4])) <= 0.005 * params.supply_pressure
+    np.testing.assert_allclose(ours[:, 4], reference[:, 4], rtol=0, atol=1e-6)
+    assert np.ptp(ours[:, 4]) > 0.1  # the spool really moves

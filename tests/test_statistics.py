@@ -114,3 +114,39 @@ def test_analyze_cli_on_the_paper_table(tmp_path, capsys):
     assert (tmp_path / 'report.html').exists()
     assert len(list((tmp_path / 'figures').glob('surface_*.png'))) == 12
     assert 'paper conclusion (i)' in capsys.readouterr().out
+
+
+# Table 4 trial = 9 (m level) + 3 (Ps level) + (d level) + 1, levels 0-2.
+LATIN_SQUARE = [9 * a + 3 * b + (a + b) % 3 + 1 for a in range(3) for b in range(3)]
+CONFOUNDED = [9 * a + 3 * b + b + 1 for a in range(3) for b in range(3)]  # d level = Ps level
+
+
+@pytest.mark.parametrize('trials, reason', [
+    pytest.param([1, 27], 'cannot fit', id='2-runs'),
+    pytest.param(LATIN_SQUARE, 'cannot fit', id='latin-square'),
+    pytest.param(CONFOUNDED, 'confounds', id='Ps-confounded-with-d'),
+])
+def test_a_design_too_small_for_a_model_loses_that_model_only(tmp_path, capsys, trials, reason):
+    """2 runs fit no model; a 9-run Latin square (3^(3-1) fraction) fits the main-effects
+    ANOVA (2 error DF) but not the 10-term quadratic; a fraction that sets d's level to Ps's
+    fits neither. What cannot be fitted is named, the rest is written."""
+    table = PAPER[PAPER['trial'].isin(trials)].assign(status='ok')
+    table[['trial', *NAMES, 'Ts', 'OS', 'ITAE', 'Fmax', 'status']].to_csv(
+        tmp_path / 'trials.csv', index=False)
+    with pytest.warns(UserWarning, match=reason):
+        status = analyze.main(['--table', str(tmp_path / 'trials.csv'), '--out',
+                               str(tmp_path / 'out')])
+    assert status == 0
+    result = json.loads((tmp_path / 'out' / 'analysis.json').read_text())
+    assert set(result['skipped']) == {'Ts', 'OS', 'ITAE', 'Fmax'}
+    assert result['rsm'] == {} and result['optimum'] is None
+    verdicts = result['comparison']['conclusions']
+    assert [v['holds_in_paper_table4'] for v in verdicts] == [True, True, True]
+    if trials != LATIN_SQUARE:
+        assert result['anova_main_effects'] == {}
+        assert [v['holds_on_rig'] for v in verdicts] == [None, None, None]
+        assert 'not tested' in capsys.readouterr().out
+    else:
+        assert set(result['anova_main_effects']) == {'Ts', 'OS', 'ITAE', 'Fmax'}
+        assert 'quadratic' in result['skipped']['Ts']
+    assert 'main_effects.png' in (tmp_path / 'out' / 'report.html').read_text()

@@ -64,19 +64,32 @@ def analyse(table: pd.DataFrame, factors, excluded, paper_table=None) -> dict:
               'factors': [{'name': f.name, 'unit': f.unit, 'levels': [f.low, f.centre, f.high]}
                           for f in factors],
               'units': {'Ts': 's', 'OS': '%', 'ITAE': 'm s^2', 'Fmax': 'N'},
-              'anova_main_effects': {}, 'rsm': {}, 'optimum': None, 'comparison': None}
+              'anova_main_effects': {}, 'rsm': {}, 'optimum': None, 'comparison': None,
+              'skipped': {}}
+
+    def skip(response, reason):
+        result['skipped'][response] = reason
+        warnings.warn(reason, stacklevel=3)
+
     for response in responses:
         if table[response].nunique() < 2:
-            warnings.warn(f'{response} is the same in every trial: no ANOVA or RSM for it',
-                          stacklevel=2)
+            skip(response, f'{response} is the same in every trial: no ANOVA or RSM for it')
             continue
-        result['anova_main_effects'][response] = stats.anova_main_effects(table, names, response)
-        result['rsm'][response] = stats.response_surface(table, factors, response)
+        try:  # a design too small for a model loses that model, not the whole analysis
+            result['anova_main_effects'][response] = stats.anova_main_effects(table, names,
+                                                                              response)
+        except ValueError as error:
+            skip(response, f'no ANOVA: {error}')
+            continue
+        try:
+            result['rsm'][response] = stats.response_surface(table, factors, response)
+        except ValueError as error:
+            skip(response, f'no response surface: {error}')
     if result['rsm']:
         result['optimum'] = stats.desirability_optimum(result['rsm'], table, factors)
     if paper_table is not None:
         paper = {r: stats.anova_main_effects(paper_table, names, r)
-                 for r in result['anova_main_effects']}
+                 for r in RESPONSES if r in paper_table.columns}
         result['comparison'] = stats.compare_with_paper(result['anova_main_effects'], paper)
     return result
 
@@ -141,8 +154,10 @@ def main(args=None):
             scratch = Path(scratch)
             (scratch / 'figures').mkdir()
             figures = report.surface_figures(result['rsm'], factors, scratch / 'figures')
-            figures.append(report.main_effects_figure(
-                table, factors, list(result['anova_main_effects']), scratch / 'figures'))
+            plotted = [r for r in RESPONSES if r in table.columns and table[r].notna().any()]
+            if plotted:  # level means need no model: shown even where the ANOVA was skipped
+                figures.append(report.main_effects_figure(table, factors, plotted,
+                                                          scratch / 'figures'))
             figures += report.residual_figures(result['rsm'], scratch / 'figures')
             if trajectories:
                 figures.append(report.step_response_figure(trajectories, table,
@@ -171,12 +186,16 @@ def summary(result: dict) -> str:
     if result.get('comparison'):
         for verdict in result['comparison']['conclusions']:
             lines.append(f'paper conclusion ({verdict["conclusion"]}): rig '
-                         f'{"agrees" if verdict["holds_on_rig"] else "disagrees"}; '
-                         f'Table 4 {"agrees" if verdict["holds_in_paper_table4"] else "disagrees"}')
+                         f'{_agreement(verdict["holds_on_rig"])}; '
+                         f'Table 4 {_agreement(verdict["holds_in_paper_table4"])}')
     if result.get('optimum'):
         lines.append(f'desirability optimum D = {result["optimum"]["composite_desirability"]:.3f}'
                      f' at {result["optimum"]["actual"]}')
     return '\n'.join(lines)
+
+
+def _agreement(holds) -> str:
+    return 'not tested' if holds is None else ('agrees' if holds else 'disagrees')
 
 
 if __name__ == '__main__':

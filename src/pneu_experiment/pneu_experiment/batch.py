@@ -28,9 +28,9 @@ def run_design(design: Design, base: PlantParams, controller: FuzzyPD,
                duration: float = DEFAULT_DURATION, setpoint: float = DEFAULT_SETPOINT):
     """Run every trial of ``design``; return (trials DataFrame, {trial: trajectory array})."""
     rows, trajectories = [], {}
-    for index in range(len(design.runs)):
-        params = design.plant_params(base, index)
-        trajectory = closed_loop.simulate(params, controller, setpoint, duration)
+    trial_params = [design.plant_params(base, index) for index in range(len(design.runs))]
+    responses = closed_loop.simulate_many(trial_params, controller, setpoint, duration)
+    for index, (params, trajectory) in enumerate(zip(trial_params, responses, strict=True)):
         time, position = trajectory[:, 0], trajectory[:, 1]
         force = params.piston_area * (trajectory[:, 3] - trajectory[:, 4])
         metrics = step_metrics(time, position, force, setpoint, position[0])

@@ -222,8 +222,9 @@ class ExperimentNode(Node):
         if self.get_parameter('analyze').value:
             from pneu_experiment import analyze
 
-            return analyze.main(['--table', str(writer.path), '--out', str(self.results),
-                                 '--mcap', str(self.results / 'mcap')])
+            with ros_runtime.stop_signals_interrupt():  # the analysis writes all or nothing
+                return analyze.main(['--table', str(writer.path), '--out', str(self.results),
+                                     '--mcap', str(self.results / 'mcap')])
         return 0
 
     def _plant_params_now(self):

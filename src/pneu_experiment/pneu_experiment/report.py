@@ -137,6 +137,10 @@ def _table_html(rows, columns) -> str:
     return f'<table><tr>{head}</tr>{body}</table>'
 
 
+def _verdict(holds) -> str:
+    return 'not tested' if holds is None else ('yes' if holds else 'no')
+
+
 def write_html(path, analysis: dict, figures: list[str]) -> None:
     """The report: summary, tables and figures (PNG files beside it in figures/)."""
     parts = ['<!DOCTYPE html><html><head><meta charset="utf-8"><title>pneu-rig analysis</title>',
@@ -146,6 +150,8 @@ def write_html(path, analysis: dict, figures: list[str]) -> None:
              '<h1>Servo-pneumatic rig: RSM and ANOVA</h1>',
              f'<p>Trials analysed: {analysis["n_trials"]}; excluded: '
              f'{html.escape(str(analysis["excluded_trials"]) or "none")}.</p>']
+    for response, reason in analysis.get('skipped', {}).items():
+        parts.append(f'<p><b>{html.escape(response)}</b>: {html.escape(reason)}</p>')
     columns = ['source', 'df', 'ss', 'ms', 'f', 'p', 'contribution_pct']
     for response, anova in analysis['anova_main_effects'].items():
         parts.append(f'<h2>{response}: main-effects ANOVA (R-sq = '
@@ -177,8 +183,8 @@ def write_html(path, analysis: dict, figures: list[str]) -> None:
     if analysis.get('comparison'):
         parts.append('<h2>Comparison with the paper</h2>')
         rows = [{'conclusion': c['conclusion'], 'text': c['text'],
-                 'holds on rig': str(c['holds_on_rig']),
-                 'holds in Table 4': str(c['holds_in_paper_table4'])}
+                 'holds on rig': _verdict(c['holds_on_rig']),
+                 'holds in Table 4': _verdict(c['holds_in_paper_table4'])}
                 for c in analysis['comparison']['conclusions']]
         parts.append(_table_html(rows, ['conclusion', 'text', 'holds on rig',
                                         'holds in Table 4']))

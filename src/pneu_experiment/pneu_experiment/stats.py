@@ -46,8 +46,12 @@ def anova_main_effects(table: pd.DataFrame, factor_names, response: str) -> dict
     """
     names = _safe(factor_names)
     data = table[[*factor_names, response]].rename(columns={**names, response: 'y'})
+    model_df = sum(int(table[f].nunique()) - 1 for f in factor_names)
+    if len(data) <= model_df + 1:
+        raise ValueError(f'{response}: {len(data)} runs cannot fit the {model_df + 1} terms of '
+                         'a main-effects ANOVA with an error estimate')
     formula = 'y ~ ' + ' + '.join(f'C({names[f]})' for f in factor_names)
-    model = smf.ols(formula, data=data).fit()
+    model = _full_rank_fit(formula, data, response)
     aov = anova_lm(model, typ=1)
     total_ss = float(((data['y'] - data['y'].mean()) ** 2).sum())
     rows = []
@@ -86,6 +90,17 @@ def quadratic_terms(names):
     }
 
 
+def _full_rank_fit(formula, data, response):
+    """OLS fit; a design whose columns are not independent (confounded factors) is refused
+    rather than fitted with a pseudo-inverse whose effects mean nothing."""
+    model = smf.ols(formula, data=data)
+    exog = model.exog
+    if np.linalg.matrix_rank(exog) < exog.shape[1]:
+        raise ValueError(f'{response}: the design confounds terms of the model {formula!r} '
+                         f'(rank {np.linalg.matrix_rank(exog)} < {exog.shape[1]} terms)')
+    return model.fit()
+
+
 def _fit(data, terms):
     return smf.ols('y ~ ' + ' + '.join(terms), data=data).fit()
 
@@ -101,7 +116,7 @@ def response_surface(table: pd.DataFrame, factors, response: str) -> dict:
     if len(coded) <= len(all_terms) + 1:
         raise ValueError(f'{response}: {len(coded)} runs cannot fit the {len(all_terms) + 1} '
                          'terms of a full quadratic model with an error estimate')
-    model = _fit(coded, all_terms)
+    model = _full_rank_fit('y ~ ' + ' + '.join(all_terms), coded, response)
     pretty = {v: k for k, v in names.items()}
 
     def label(term):
@@ -311,8 +326,13 @@ def contributions(anova: dict) -> dict:
 def compare_with_paper(ours: dict, paper: dict) -> dict:
     """Side by side per response and a verdict on each conclusion of the paper.
 
-    ``ours`` and ``paper``: response -> ``anova_main_effects`` result.
+    ``ours`` and ``paper``: response -> ``anova_main_effects`` result. A verdict is None where
+    the response it needs was not analysed (e.g. a design too small for the ANOVA).
     """
+    def dominant(results):
+        return {r: max(contributions(a), key=contributions(a).get) for r, a in results.items()}
+
+    rig_dominant, paper_dominant = dominant(ours), dominant(paper)
     per_response = {}
     for response in ours:
         if response not in paper:
@@ -322,15 +342,19 @@ def compare_with_paper(ours: dict, paper: dict) -> dict:
             'contribution_pct': {'rig': mine, 'paper': theirs},
             'ranking': {'rig': sorted(mine, key=mine.get, reverse=True),
                         'paper': sorted(theirs, key=theirs.get, reverse=True)},
-            'dominant': {'rig': max(mine, key=mine.get), 'paper': max(theirs, key=theirs.get)},
+            'dominant': {'rig': rig_dominant[response], 'paper': paper_dominant[response]},
         }
+
+    def verdict(found, expected):
+        return all(d in expected for d in found.values()) if found else None
+
     verdicts = []
     for number, text, responses, expected in PAPER_CONCLUSIONS:
         responses = (responses,) if isinstance(responses, str) else responses
-        found = {r: per_response[r]['dominant'] for r in responses if r in per_response}
-        holds_rig = bool(found) and all(d['rig'] in expected for d in found.values())
-        holds_paper = bool(found) and all(d['paper'] in expected for d in found.values())
+        on_rig = {r: rig_dominant[r] for r in responses if r in rig_dominant}
+        in_paper = {r: paper_dominant[r] for r in responses if r in paper_dominant}
         verdicts.append({'conclusion': number, 'text': text,
-                         'dominant_factor': found,
-                         'holds_on_rig': holds_rig, 'holds_in_paper_table4': holds_paper})
+                         'dominant_factor': {'rig': on_rig, 'paper': in_paper},
+                         'holds_on_rig': verdict(on_rig, expected),
+                         'holds_in_paper_table4': verdict(in_paper, expected)})
     return {'responses': per_response, 'conclusions': verdicts}

@@ -47,10 +47,12 @@ def _trapezoid(x, a, b, c, d):
 
 @njit(cache=True)
 def _infer_one(inputs, ranges, corners, term_offsets, antecedents, consequents, weights,
-               connectives, constants, use_product):
-    """One evaluation of the Sugeno system; see ``FuzzyPD.infer`` for the meaning."""
+               connectives, constants, use_product, memberships):
+    """One evaluation of the Sugeno system; see ``FuzzyPD.infer`` for the meaning.
+
+    ``memberships`` is scratch space, one entry per input term (no allocation in the loop).
+    """
     n_inputs = inputs.shape[0]
-    memberships = np.empty(corners.shape[0])
     for i in range(n_inputs):
         x = min(max(inputs[i], ranges[i, 0]), ranges[i, 1])
         for t in range(term_offsets[i], term_offsets[i + 1]):
@@ -83,9 +85,10 @@ def _infer_one(inputs, ranges, corners, term_offsets, antecedents, consequents, 
 @njit(cache=True)
 def _infer_many(points, ranges, corners, term_offsets, antecedents, consequents, weights,
                 connectives, constants, use_product, out):
+    memberships = np.empty(corners.shape[0])
     for k in range(points.shape[0]):
         out[k] = _infer_one(points[k], ranges, corners, term_offsets, antecedents, consequents,
-                            weights, connectives, constants, use_product)
+                            weights, connectives, constants, use_product, memberships)
 
 
 class FuzzyPD:
@@ -122,6 +125,7 @@ class FuzzyPD:
         self._constants = np.array([t.params[0] for t in fis.output.terms], dtype=float)
         self._product = fis.and_method == 'prod'
         self._point = np.zeros(2)
+        self._memberships = np.empty(len(terms))
         self.reset()
 
     # -- construction -------------------------------------------------------------------------
@@ -165,7 +169,7 @@ class FuzzyPD:
         self._point[1] = de
         return _infer_one(self._point, self._ranges, self._corners, self._offsets,
                           self._antecedents, self._consequents, self._weights, self._connectives,
-                          self._constants, self._product)
+                          self._constants, self._product, self._memberships)
 
     def kernel_arrays(self) -> tuple:
         """The arrays the compiled inference takes (for closed loops compiled elsewhere)."""

@@ -24,7 +24,9 @@ Reading of the paper's equations (each a documented choice):
   the direction of the force. The stepper also catches a velocity reversal below breakaway as
   sticking, so a stuck piston neither creeps nor chatters.
 * End stops at 0 and l: perfectly inelastic (velocity into the stop is removed; the stop takes any
-  force pushing into it): no penetration, no energy gain.
+  force pushing into it): no penetration, no energy gain. The stepper removes the velocity at
+  once; ``derivatives`` (an ODE cannot jump) lets a residual velocity into a stop decay with the
+  stick time constant, and an ODE reference treats the impact itself as an event.
 * Gravity acts on the whole moving mass (M + m); Eq. 1 prints ``m g sin(theta)`` only.
 """
 
@@ -132,13 +134,19 @@ def chamber_inflows(p, pressure_1, pressure_2, opening):
     Returns (inflow_1, dinflow_1_dp1, inflow_2, dinflow_2_dp2).
     """
     supply, atmosphere = p[P_PSUPPLY], p[P_PATM]
-    c, b, r_lam = p[P_RHO0_C], p[P_B], p[P_RLAM]
-    forward, backward = max(opening, 0.0), max(-opening, 0.0)
-    q_s1, _, dq_s1 = mass_flow(supply, pressure_1, forward * c, b, r_lam)
-    q_1e, dq_1e, _ = mass_flow(pressure_1, atmosphere, backward * c, b, r_lam)
-    q_s2, _, dq_s2 = mass_flow(supply, pressure_2, backward * c, b, r_lam)
-    q_2e, dq_2e, _ = mass_flow(pressure_2, atmosphere, forward * c, b, r_lam)
-    return q_s1 - q_1e, dq_s1 - dq_1e, q_s2 - q_2e, dq_s2 - dq_2e
+    b, r_lam = p[P_B], p[P_RLAM]
+    conductance = abs(opening) * p[P_RHO0_C]
+    # Of the four paths only two are open at a time (critically lapped spool); the closed two
+    # carry nothing, and skipping them is most of the stepper's cost.
+    if opening > 0.0:  # supply -> 1, 2 -> exhaust
+        q_s1, _, dq_s1 = mass_flow(supply, pressure_1, conductance, b, r_lam)
+        q_2e, dq_2e, _ = mass_flow(pressure_2, atmosphere, conductance, b, r_lam)
+        return q_s1, dq_s1, -q_2e, -dq_2e
+    if opening < 0.0:  # 1 -> exhaust, supply -> 2
+        q_1e, dq_1e, _ = mass_flow(pressure_1, atmosphere, conductance, b, r_lam)
+        q_s2, _, dq_s2 = mass_flow(supply, pressure_2, conductance, b, r_lam)
+        return -q_1e, -dq_1e, q_s2, dq_s2
+    return 0.0, 0.0, 0.0, 0.0
 
 
 @njit(cache=True)
@@ -188,10 +196,13 @@ def derivatives(p, y, voltage, dydt):
         direction = math.copysign(1.0, v) if abs(v) >= p[P_VSTICK] else math.copysign(1.0, force)
         friction = sliding_friction(p, v, direction, coulomb, breakaway) + p[P_F1] * v
         acceleration = (force - friction) / mass
-    # A stop takes whatever pushes the slide into it once the slide rests against it.
-    if (x <= 0.0 and v <= 0.0 and acceleration < 0.0) or (
-            x >= stroke and v >= 0.0 and acceleration > 0.0):
-        acceleration = 0.0
+    # A stop takes whatever pushes the slide into it once the slide rests against it. An ODE
+    # cannot remove the velocity of an impact at once (the stepper does); a residual velocity
+    # into the stop decays with the stick time constant instead of carrying the slide through.
+    if x <= 0.0 and v <= 0.0:
+        acceleration = max(acceleration, -v / p[P_TSTICK])
+    elif x >= stroke and v >= 0.0:
+        acceleration = min(acceleration, -v / p[P_TSTICK])
     dydt[0] = v
     dydt[1] = acceleration
 
@@ -214,10 +225,15 @@ def substep(p, y, command, h):
     inelastic stops.
     """
     if p[P_TVALVE] > 0.0:
-        y[4] = command + (y[4] - command) * math.exp(-h / p[P_TVALVE])
+        # Exact first-order lag; the flows see the spool's mean opening over the substep, so a
+        # moving spool costs no accuracy (its end value would lead the flow by h / 2).
+        decay = -h / p[P_TVALVE]
+        lag = y[4] - command
+        opening = min(max(command + lag * _phi(decay), -1.0), 1.0)
+        y[4] = command + lag * math.exp(decay)
     else:
+        opening = command
         y[4] = command
-    opening = min(max(y[4], -1.0), 1.0)
     x, v = y[0], y[1]
     pressure_1, pressure_2 = max(y[2], MIN_PRESSURE), max(y[3], MIN_PRESSURE)
     area, kappa, rt = p[P_AREA], p[P_KAPPA], p[P_RT]

@@ -13,8 +13,10 @@ Clock modes (parameter ``clock_mode``):
   publishes ``/clock``; as fast as the loop allows and deterministic.
 
 Services: ``~/reset`` (std_srvs/Trigger) puts the piston at rest at x = 0 with the chambers at
-their initial pressures; ``~/enable`` (std_srvs/SetBool) stops or restarts the ticking (the
-experiment holds the rig while it changes parameters).
+their initial pressures, valve centred, and publishes that state with a stamp of its own (its
+reply names it); commands answering earlier states are ignored from then on. ``~/enable``
+(std_srvs/SetBool) stops or restarts the ticking (the experiment holds the rig while it changes
+parameters).
 """
 
 from __future__ import annotations
@@ -44,7 +46,10 @@ from pneu_plant.params import INITIAL_STATES
 CLOCK_MODES = ('realtime', 'lockstep')
 VOLTAGE_RANGE = (0.0, 5.0)  # [V]
 MAX_CATCH_UP_TICKS = 200  # a stall longer than this (200 ms) is skipped, not replayed
-LOCKSTEP_RESEND_PERIOD = 0.05  # [s] re-publish an unanswered state (late or restarted peer)
+# Lockstep: a state unanswered for LOCKSTEP_RESEND_TIMEOUT is published again (a controller
+# started late or restarted); a round trip normally takes about 1 ms, 99 % within a few.
+LOCKSTEP_RESEND_TIMEOUT = 0.05  # [s]
+LOCKSTEP_RESEND_CHECK = 0.01  # [s] how often the wait is checked
 TICK_NS = int(round(TICK * 1e9))
 
 
@@ -68,12 +73,15 @@ class PlantNode(Node):
         self.add_on_set_parameters_callback(self.parameters_callback)
         self.state = self.plant.initial_state()
         self.tick_count = 0  # plant time = tick_count * 1 ms
+        self.reset_ns = 0  # stamp of the state the last reset published
         self.voltage = 2.5  # [V] last valid command, held between commands
         self.enabled = True
         self.answered = True
         self.last_command_wall = None
         self.watchdog_tripped = False
         self.latencies_ns = []
+        self.resends = 0  # lockstep: unanswered states published again
+        self.published_wall = time.monotonic()  # when the last state went out
 
         self.joint_publisher = self.create_publisher(JointState, messages.STATE_TOPIC,
                                                      messages.STREAM_QOS)
@@ -90,7 +98,7 @@ class PlantNode(Node):
             self.wall_start = time.monotonic()
             self.create_timer(TICK, self.realtime_callback)
         else:
-            self.create_timer(LOCKSTEP_RESEND_PERIOD, self.resend_callback)
+            self.create_timer(LOCKSTEP_RESEND_CHECK, self.resend_callback)
             self.publish_state()
         self.get_logger().info(
             f'plant up: {self.clock_mode} clock, d = {self.plant.params.bore * 1e3:g} mm, '
@@ -130,9 +138,10 @@ class PlantNode(Node):
         # Plant time only moves forward, and the reset state gets a stamp of its own, so a late
         # answer to the state before the reset cannot pass for an answer to this one.
         self.tick_count += 1
+        self.reset_ns = self.tick_count * TICK_NS
         response.success = True
-        response.message = f'reset at stamp_ns={self.tick_count * TICK_NS}'
-        if self.clock_mode == 'lockstep' and self.enabled:
+        response.message = f'reset at stamp_ns={self.reset_ns}'
+        if self.enabled:
             self.publish_state()
         return response
 
@@ -149,6 +158,8 @@ class PlantNode(Node):
     # -- commands -----------------------------------------------------------------------------
     def command_callback(self, message: JointState):
         answered_ns, voltage = messages.command_values(message)
+        if answered_ns < self.reset_ns:
+            return  # answers a state from before the last reset: it must not drive this one
         if not math.isfinite(voltage):
             self.get_logger().warn(f'ignored a non-finite valve command ({voltage}); holding '
                                    f'{self.voltage:.3f} V', throttle_duration_sec=1.0)
@@ -187,6 +198,7 @@ class PlantNode(Node):
         self.pressure_publishers[0].publish(chamber_1)
         self.pressure_publishers[1].publish(chamber_2)
         self.answered = False
+        self.published_wall = time.monotonic()
 
     def realtime_callback(self):
         if not self.enabled:
@@ -210,13 +222,18 @@ class PlantNode(Node):
             self.publish_state()
 
     def resend_callback(self):
-        if self.enabled and not self.answered:
+        waited = time.monotonic() - self.published_wall
+        if self.enabled and not self.answered and waited >= LOCKSTEP_RESEND_TIMEOUT:
+            self.resends += 1
             self.get_logger().warn(f'waiting for a valve command answering t = '
                                    f'{self.tick_count * TICK:.3f} s; re-publishing the state',
                                    throttle_duration_sec=5.0)
             self.publish_state()
 
     def latency_summary(self) -> str:
+        if self.clock_mode == 'lockstep':
+            return (f'lockstep: {self.tick_count} ticks, {self.resends} unanswered states '
+                    're-published')
         if not self.latencies_ns:
             return 'no commands answered'
         ordered = sorted(self.latencies_ns)
@@ -259,8 +276,7 @@ def main(args=None):
         raise SystemExit(2) from None
     finally:
         if node is not None:
-            if node.clock_mode == 'realtime':
-                node.get_logger().info(node.latency_summary())
+            node.get_logger().info(node.latency_summary())
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -128,3 +128,22 @@ def test_invalid_inputs_raise():
             plant.step(y, bad)
     with pytest.raises(ValueError, match='state'):
         plant.step(np.array([0.0, math.nan, 1e5, 1e5]), 2.5)
+
+
+@pytest.mark.parametrize('end', ['near', 'far'])
+def test_rhs_does_not_carry_the_slide_through_a_stop(end):
+    """rhs at a stop with the force pushing in: a residual velocity into the stop decays."""
+    plant = plant_for(bore=0.025)
+    params = plant.params
+    into = -1.0 if end == 'near' else 1.0
+    x = 0.0 if end == 'near' else params.stroke
+    high, low = 5.0e5, 1.5e5
+    pressure_1, pressure_2 = (low, high) if end == 'near' else (high, low)
+    residual = into * 0.5 * params.stick_velocity
+    dydt = plant.rhs(0.0, np.array([x, residual, pressure_1, pressure_2, 0.0]), 2.5)
+    assert dydt[1] == pytest.approx(-residual / params.stick_time_constant, rel=1e-12)
+    at_rest = plant.rhs(0.0, np.array([x, 0.0, pressure_1, pressure_2, 0.0]), 2.5)
+    assert at_rest[0] == 0.0 and at_rest[1] == 0.0
+    # Pulled away from the stop, the slide leaves it.
+    away = plant.rhs(0.0, np.array([x, 0.0, pressure_2, pressure_1, 0.0]), 2.5)
+    assert away[1] * into < 0.0
