@@ -60,7 +60,9 @@ def test_lockstep_graph_equals_the_batch_path(graph, tmp_path):
     for column in ('Ts', 'OS', 'ITAE', 'Fmax'):
         np.testing.assert_allclose(replayed[column], graph_table[column], rtol=1e-12)
     assert len(trajectories[1]['t']) == int(DURATION * 1000)
-    assert not np.isnan(trajectories[1]['P1']).any()
+    for trial in (1, 2):  # complete: every tick has its pressures and its answer
+        for column in ('P1', 'P2', 'u'):
+            assert not np.isnan(trajectories[trial][column]).any(), (trial, column)
 
 
 def test_plant_rejects_bad_parameters_as_a_whole(graph):

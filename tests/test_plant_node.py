@@ -1,5 +1,6 @@
-"""The plant node in realtime mode over real topics, in-process: catch-up on missed deadlines, the
-watchdog's fail-safe, and what happens to NaN and out-of-range commands.
+"""The plant node over real topics, in-process. Realtime mode: catch-up on missed deadlines, the
+watchdog's fail-safe, what happens to NaN and out-of-range commands, reset. Lockstep mode: one
+tick per answered state, one stamp for the three state messages and /clock.
 
 The stalls are made on purpose (the test stops spinning for a while), so every check is a bound
 the node must meet however loaded the machine is, never a measured rate.
@@ -11,11 +12,12 @@ import time
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from sensor_msgs.msg import JointState
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 
 from pneu_plant import messages
-from pneu_plant.plant_node import MAX_CATCH_UP_TICKS, TICK_NS, PlantNode
+from pneu_plant.plant_node import LOCKSTEP_RESEND_TIMEOUT, MAX_CATCH_UP_TICKS, TICK_NS, PlantNode
 
 pytestmark = pytest.mark.graph
 
@@ -26,7 +28,7 @@ class Rig:
     def __init__(self):
         self.plant = PlantNode()
         self.probe = rclpy.create_node('plant_probe')
-        self.stamps, self.positions = [], []
+        self.stamps, self.positions, self.forces = [], [], []
         self.probe.create_subscription(JointState, messages.STATE_TOPIC, self.state_callback,
                                        messages.STREAM_QOS)
         self.command = self.probe.create_publisher(JointState, messages.COMMAND_TOPIC,
@@ -39,9 +41,10 @@ class Rig:
                                and self.stamps)
 
     def state_callback(self, message):
-        stamp, position, _, _ = messages.joint_state_values(message)
+        stamp, position, _, force = messages.joint_state_values(message)
         self.stamps.append(stamp)
         self.positions.append(position)
+        self.forces.append(force)
 
     def spin_until(self, condition, timeout=5.0):
         deadline = time.monotonic() + timeout
@@ -72,13 +75,23 @@ class Rig:
         self.probe.destroy_node()
 
 
-@pytest.fixture()
-def rig():
-    rclpy.init(args=['--ros-args', '-p', 'clock_mode:=realtime', '-p', 'watchdog_timeout:=0.05'])
+def make_rig(clock_mode):
+    rclpy.init(args=['--ros-args', '-p', f'clock_mode:={clock_mode}',
+                     '-p', 'watchdog_timeout:=0.05'])
     rig = Rig()
     yield rig
     rig.close()
     rclpy.shutdown()
+
+
+@pytest.fixture()
+def rig():
+    yield from make_rig('realtime')
+
+
+@pytest.fixture()
+def lockstep():
+    yield from make_rig('lockstep')
 
 
 def assert_consecutive(stamps):
@@ -163,3 +176,40 @@ def test_reset_puts_the_piston_back_and_time_goes_on(rig):
     assert rig.positions[index] == 0.0
     assert rig.plant.voltage == 2.5 and max(rig.positions[index:]) == 0.0
     assert_consecutive(rig.stamps)
+
+
+def test_lockstep_ticks_once_per_answer_with_one_stamp_everywhere(lockstep):
+    rig = lockstep
+    pressures, clocks = ({}, {}), []
+    for i, topic in enumerate(messages.PRESSURE_TOPICS):
+        rig.probe.create_subscription(
+            FluidPressure, topic,
+            lambda m, i=i: pressures[i].__setitem__(*messages.pressure_value(m)),
+            messages.STREAM_QOS)
+    rig.probe.create_subscription(Clock, messages.CLOCK_TOPIC,
+                                  lambda m: clocks.append(messages.stamp_to_ns(m.clock)), 10)
+    # Unanswered, the plant does not tick; after LOCKSTEP_RESEND_TIMEOUT it publishes the same
+    # state again (for a controller that came late).
+    rig.spin_for(3 * LOCKSTEP_RESEND_TIMEOUT)
+    assert rig.plant.tick_count == 0 and set(rig.stamps) == {0} and len(rig.stamps) >= 2
+    # A command answering another stamp is not an answer.
+    rig.command.publish(messages.command_message(TICK_NS, 4.0))
+    rig.spin_for(0.02)
+    assert rig.plant.tick_count == 0
+    for tick in range(1, 51):
+        rig.send(4.0)
+        assert rig.spin_until(lambda tick=tick: rig.stamps[-1] == tick * TICK_NS)
+    rig.spin_for(0.02)
+    assert rig.plant.tick_count == 50
+    assert sorted(set(rig.stamps)) == [k * TICK_NS for k in range(51)]
+    assert rig.positions[-1] > 0.0
+    area = rig.plant.plant.params.piston_area
+    for stamp in range(TICK_NS, 51 * TICK_NS, TICK_NS):  # the three messages share the stamp
+        assert stamp in pressures[0] and stamp in pressures[1]
+        assert stamp in clocks
+    y = rig.plant.state
+    assert pressures[0][50 * TICK_NS] == y[2] and pressures[1][50 * TICK_NS] == y[3]
+    last = rig.stamps.index(50 * TICK_NS)  # effort = the pneumatic force A (P1 - P2)
+    assert rig.forces[last] == pytest.approx(area * (y[2] - y[3]), rel=1e-12)
+    assert rig.forces[last] > 0.0
+    assert 'lockstep: 50 ticks' in rig.plant.latency_summary()

@@ -27,21 +27,27 @@ CORNERS = [pytest.param(m, ps, d, id=f'm{m:g}-Ps{ps:g}-d{d * 1e3:g}')
                                              (0.006, 0.025, 0.05))]
 
 
-@pytest.mark.parametrize('profile', list(PROFILES))
-@pytest.mark.parametrize('load_mass, supply_mpa, bore', CORNERS)
-def test_stepper_matches_radau(load_mass, supply_mpa, bore, profile):
-    params = dataclasses.replace(PlantParams.default(), load_mass=load_mass,
-                                 supply_pressure=supply_mpa * 1e6, bore=bore)
+def compare_with_radau(params, profile):
+    """Stepper and reference over one profile, checked against the issue's tolerances."""
     plant = Plant(params)
     voltages = PROFILES[profile]
     ours = plant.simulate(plant.initial_state(), voltages)
     reference = radau_trajectory(plant, plant.initial_state(), voltages)
     assert np.max(np.abs(ours[:, 0] - reference[:, 0])) <= 0.1e-3
     assert np.max(np.abs(ours[:, 2:4] - reference[:, 2:4])) <= 0.005 * params.supply_pressure
-    assert np.ptp(ours[:, 0]) > 1e-3  # the profile really moves the piston
     # The reference itself must respect the stops (an ODE solver resting against a stop is
     # where a reference goes wrong): 1 um is the creep rhs allows, v_stick * tau = 0.1 um.
     assert -1e-6 <= reference[:, 0].min() and reference[:, 0].max() <= params.stroke + 1e-6
+    return ours, reference
+
+
+@pytest.mark.parametrize('profile', list(PROFILES))
+@pytest.mark.parametrize('load_mass, supply_mpa, bore', CORNERS)
+def test_stepper_matches_radau(load_mass, supply_mpa, bore, profile):
+    params = dataclasses.replace(PlantParams.default(), load_mass=load_mass,
+                                 supply_pressure=supply_mpa * 1e6, bore=bore)
+    ours, _ = compare_with_radau(params, profile)
+    assert np.ptp(ours[:, 0]) > 1e-3  # the profile really moves the piston
 
 
 @pytest.mark.parametrize('profile', list(PROFILES))
@@ -50,11 +56,6 @@ def test_stepper_matches_radau_with_spool_lag_and_dead_zone(bore, profile):
     """The optional valve dynamics (5 ms spool lag, 0.1 V dead zone) against the same reference."""
     params = dataclasses.replace(PlantParams.default(), bore=bore, valve_time_constant=5e-3,
                                  valve_dead_zone=0.1)
-    plant = Plant(params)
-    voltages = PROFILES[profile]
-    ours = plant.simulate(plant.initial_state(), voltages)
-    reference = radau_trajectory(plant, plant.initial_state(), voltages)
-    assert np.max(np.abs(ours[:, 0] - reference[:, 0])) <= 0.1e-3
-    assert np.max(np.abs(ours[:, 2:4] - reference[:, 2:4])) <= 0.005 * params.supply_pressure
+    ours, reference = compare_with_radau(params, profile)
     np.testing.assert_allclose(ours[:, 4], reference[:, 4], rtol=0, atol=1e-6)
     assert np.ptp(ours[:, 4]) > 0.1  # the spool really moves

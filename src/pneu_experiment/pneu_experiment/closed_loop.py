@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit, prange
 
-from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD, _infer_one
+from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD, infer_compiled
 from pneu_plant import kernel
 from pneu_plant.model import Plant, PlantParams
 
@@ -35,7 +35,7 @@ def _run(packed, y0, setpoint, error_gain, derivative_gain, ranges, corners, off
         previous_error = error
         point[0] = error_gain * error
         point[1] = derivative_gain * rate
-        voltage = _infer_one(point, ranges, corners, offsets, antecedents, consequents, weights,
+        voltage = infer_compiled(point, ranges, corners, offsets, antecedents, consequents, weights,
                              connectives, constants, use_product, memberships)
         out[k, 0] = k * kernel.TICK
         out[k, 1] = y[0]

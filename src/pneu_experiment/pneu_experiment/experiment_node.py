@@ -5,9 +5,12 @@ rejected as a whole if invalid), reset plant and controller (the controller's re
 trial's setpoint), release the plant, record every topic to ``mcap/trial_NN.mcap`` until
 ``duration`` of plant time has passed, hold the plant again, compute the metrics from the recorded
 arrays (the same functions the batch path and the MCAP replay use) and append the row to
-``trials.csv`` at once. A trial already in ``trials.csv`` is skipped (``resume``), so a crashed
-run picks up where it stopped. A peer that stops answering for ``peer_timeout`` ends the run with
-a clear message, the plant held, and a non-zero exit status. At the end the analysis runs.
+``trials.csv`` at once. A trial whose record misses a tick on any topic (a recorder starved of
+CPU for longer than its queue) is run again, up to ``RECORDING_RETRIES`` times (lockstep trials
+are deterministic, so the retry gives the same trial), then marked failed. A trial already in
+``trials.csv`` is skipped (``resume``), so a crashed run picks up where it stopped. A peer that
+stops answering for ``peer_timeout`` ends the run with a clear message, the plant held, and a
+non-zero exit status. At the end the analysis runs.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
@@ -49,6 +53,18 @@ TOPICS = {  # topic -> (message class, type name, QoS YAML)
 
 
 TICK_NS = int(round(TICK * 1e9))
+STREAM_TOPICS = (messages.STATE_TOPIC, *messages.PRESSURE_TOPICS, messages.COMMAND_TOPIC)
+# The recorder's queue: 10 s of every stream, so a recorder starved of CPU for seconds catches up
+# instead of losing samples (the publishers' own depth only bounds what can be re-sent).
+RECORDER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+RECORDING_RETRIES = 2
+TAIL_WAIT = 1.0  # [s] after the last state, for the other streams' last messages
+
+
+class RecordingGapError(RuntimeError):
+    """A trial's record misses ticks on some topic."""
 
 
 class PeerError(RuntimeError):
@@ -97,13 +113,14 @@ class ExperimentNode(Node):
         self.setpoint_publisher = self.create_publisher(Float64, messages.SETPOINT_TOPIC,
                                                         messages.SETPOINT_QOS)
         for topic, (message_type, _, _) in TOPICS.items():
-            qos = messages.SETPOINT_QOS if topic == messages.SETPOINT_TOPIC else messages.STREAM_QOS
+            qos = messages.SETPOINT_QOS if topic == messages.SETPOINT_TOPIC else RECORDER_QOS
             self.create_subscription(message_type, topic, self._recorder_for(topic), qos,
                                      raw=True)
         self.recorder = None
         self.start_ns = None
         self.end_ns = None
         self.samples = []  # (stamp, x, force) of the trial in progress
+        self.trial_stamps = {topic: set() for topic in STREAM_TOPICS}  # stamps inside the trial
         self.last_state_ns = None
         self.last_state_wall = time.monotonic()
 
@@ -119,6 +136,8 @@ class ExperimentNode(Node):
             stamp_ns = recording.cdr_header_stamp(data) if stamped else self.last_state_ns
             if stamp_ns is None or stamp_ns < self.start_ns:
                 return  # before the trial (a late message of the previous one)
+            if stamped and stamp_ns < self.end_ns:
+                self.trial_stamps[topic].add(stamp_ns)
             if topic == messages.STATE_TOPIC:
                 if self.last_state_ns is not None and stamp_ns <= self.last_state_ns:
                     return  # a state re-published while the plant waited: seen already
@@ -205,11 +224,10 @@ class ExperimentNode(Node):
                     continue
                 if base is None:
                     base = self._plant_params_now()
-                row = self.run_trial(index, trial, base)
+                row = self.run_complete_trial(index, trial, base)
                 writer.append(row)
-                self.get_logger().info(
-                    f'trial {trial}/{len(self.design.runs)}: Ts = {row["Ts"]:.3f} s, '
-                    f'OS = {row["OS"]:.2f} %, Fmax = {row["Fmax"]:.1f} N ({row["status"]})')
+                self.get_logger().info(f'trial {trial} ({index + 1}/{len(self.design.runs)}): '
+                                       + _outcome(row))
         except PeerError as error:
             self.get_logger().error(f'experiment stopped: {error}. Completed trials are in '
                                     f'{writer.path}; run again to resume.')
@@ -238,6 +256,20 @@ class ExperimentNode(Node):
                   for n, v in zip(names, reply.values, strict=True)}
         return PlantParams(**values)
 
+    def run_complete_trial(self, index: int, trial: int, base) -> dict:
+        """``run_trial`` until its record is complete, at most ``RECORDING_RETRIES`` more times."""
+        for attempt in range(RECORDING_RETRIES + 1):
+            try:
+                return self.run_trial(index, trial, base)
+            except RecordingGapError as gap:
+                reason = str(gap)
+                again = attempt < RECORDING_RETRIES
+                self.get_logger().warn(f'trial {trial}: {reason}; '
+                                       + ('running it again' if again else 'giving up'))
+        factors = {f.name: float(self.design.runs[f.name].iloc[index])
+                   for f in self.design.factors}
+        return {'trial': trial, **factors, 'status': f'failed: {reason}'}
+
     def run_trial(self, index: int, trial: int, base) -> dict:
         factors = {f.name: float(self.design.runs[f.name].iloc[index])
                    for f in self.design.factors}
@@ -252,6 +284,7 @@ class ExperimentNode(Node):
             return {**row, 'status': f'failed: plant rejected the factors: {reason}'}
         self.start_ns = None
         self.samples = []
+        self.trial_stamps = {topic: set() for topic in STREAM_TOPICS}
         start_ns = self.reset_loop()
         path = self.results / 'mcap' / f'trial_{trial:02d}.mcap'
         self.recorder = recording.McapRecorder(
@@ -267,19 +300,38 @@ class ExperimentNode(Node):
         self.hold_plant(False)
         self.recorder.write(messages.SETPOINT_TOPIC, start_ns, _serialize_setpoint(self.setpoint),
                             start_ns)
-        while self.last_state_ns is None or self.last_state_ns < self.end_ns - TICK_NS:
+        last_ns = self.end_ns - TICK_NS
+        while self.last_state_ns is None or self.last_state_ns < last_ns:
             self._spin_once(0.1)
             if time.monotonic() - self.last_state_wall > self.peer_timeout:
                 self.hold_plant(True)
                 raise PeerError(f'trial {trial}: no piston state for {self.peer_timeout:g} s')
+        # The pressures of the last tick and the command answering it follow the last state.
+        deadline = time.monotonic() + TAIL_WAIT
+        while (not all(last_ns in stamps for stamps in self.trial_stamps.values())
+               and time.monotonic() < deadline):
+            self._spin_once(0.01)
         self.hold_plant(True)
         self.recorder.close()
         self.recorder = None
+        missing = recording.missing_ticks(self.trial_stamps, start_ns, self.end_ns, TICK_NS)
+        if missing:
+            total = int(round(self.duration * 1e9)) // TICK_NS
+            raise RecordingGapError('record incomplete: ' + ', '.join(
+                f'{topic} misses {count} of {total} ticks' for topic, count in missing.items()))
         samples = np.array(self.samples)
         stamps = (samples[:, 0] - start_ns) * 1e-9
         metrics = step_metrics(stamps, samples[:, 1], samples[:, 2], self.setpoint,
                                samples[0, 1])
         return {**row, **metrics, 'status': trial_status(metrics)}
+
+
+def _outcome(row: dict) -> str:
+    """A trial row in one line for the log (a failed trial has no metrics)."""
+    if 'Ts' not in row:
+        return row['status']
+    return (f'Ts = {row["Ts"]:.3f} s, OS = {row["OS"]:.2f} %, Fmax = {row["Fmax"]:.1f} N '
+            f'({row["status"]})')
 
 
 def _serialize_setpoint(value: float) -> bytes:

@@ -46,11 +46,12 @@ def _trapezoid(x, a, b, c, d):
 
 
 @njit(cache=True)
-def _infer_one(inputs, ranges, corners, term_offsets, antecedents, consequents, weights,
+def infer_compiled(inputs, ranges, corners, term_offsets, antecedents, consequents, weights,
                connectives, constants, use_product, memberships):
-    """One evaluation of the Sugeno system; see ``FuzzyPD.infer`` for the meaning.
-
-    ``memberships`` is scratch space, one entry per input term (no allocation in the loop).
+    """One evaluation of the Sugeno system, for loops compiled with numba elsewhere (the batch
+    closed loop); the arrays are ``FuzzyPD.kernel_arrays()``, see ``FuzzyPD.infer`` for the
+    meaning. ``memberships`` is scratch space, one entry per input term (no allocation in the
+    loop).
     """
     n_inputs = inputs.shape[0]
     for i in range(n_inputs):
@@ -87,7 +88,7 @@ def _infer_many(points, ranges, corners, term_offsets, antecedents, consequents,
                 connectives, constants, use_product, out):
     memberships = np.empty(corners.shape[0])
     for k in range(points.shape[0]):
-        out[k] = _infer_one(points[k], ranges, corners, term_offsets, antecedents, consequents,
+        out[k] = infer_compiled(points[k], ranges, corners, term_offsets, antecedents, consequents,
                             weights, connectives, constants, use_product, memberships)
 
 
@@ -167,7 +168,7 @@ class FuzzyPD:
         """``infer`` for one pair of floats, without array overhead (the control loop's path)."""
         self._point[0] = e
         self._point[1] = de
-        return _infer_one(self._point, self._ranges, self._corners, self._offsets,
+        return infer_compiled(self._point, self._ranges, self._corners, self._offsets,
                           self._antecedents, self._consequents, self._weights, self._connectives,
                           self._constants, self._product, self._memberships)
 

@@ -21,6 +21,7 @@ parameters).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import sys
@@ -51,6 +52,7 @@ MAX_CATCH_UP_TICKS = 200  # a stall longer than this (200 ms) is skipped, not re
 LOCKSTEP_RESEND_TIMEOUT = 0.05  # [s]
 LOCKSTEP_RESEND_CHECK = 0.01  # [s] how often the wait is checked
 TICK_NS = int(round(TICK * 1e9))
+LATENCY_WINDOW = 60_000  # commands (one minute at 1 kHz)
 
 
 class PlantNode(Node):
@@ -79,7 +81,9 @@ class PlantNode(Node):
         self.answered = True
         self.last_command_wall = None
         self.watchdog_tripped = False
-        self.latencies_ns = []
+        # Realtime: loop latencies of the last LATENCY_WINDOW commands (bounded: the node may
+        # run for days).
+        self.latencies_ns = collections.deque(maxlen=LATENCY_WINDOW)
         self.resends = 0  # lockstep: unanswered states published again
         self.published_wall = time.monotonic()  # when the last state went out
 
@@ -239,7 +243,7 @@ class PlantNode(Node):
         ordered = sorted(self.latencies_ns)
         median = ordered[len(ordered) // 2] / 1e6
         p99 = ordered[int(0.99 * (len(ordered) - 1))] / 1e6
-        return (f'loop latency over {len(ordered)} commands: median {median:.3f} ms, '
+        return (f'loop latency over the last {len(ordered)} commands: median {median:.3f} ms, '
                 f'p99 {p99:.3f} ms')
 
 
