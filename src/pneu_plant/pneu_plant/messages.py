@@ -22,9 +22,10 @@ echoes the stamp of the state it was computed from: lockstep uses it to know the
 come, and ``plant time now - answered stamp`` is the loop latency.
 
 QoS: reliable, keep last 1000, volatile for state and command: a lost message would stall the
-lockstep loop, and a recorder that falls behind for up to a second (1000 ticks) must still get
-every sample (the writer keeps that much history for a slow reliable reader); the setpoint
-is reliable and transient-local with depth 1, so a controller started later still gets it.
+lockstep loop, and a sample a slow reliable reader missed can be re-sent for a second (1000
+ticks) after it was published. A recorder keeps its own, deeper queue (the experiment node's
+``RECORDER_QOS``, 10 s) and checks every trial for missing ticks. The setpoint is reliable and
+transient-local with depth 1, so a controller started later still gets it.
 """
 
 from __future__ import annotations
