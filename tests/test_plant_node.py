@@ -7,6 +7,8 @@ the node must meet however loaded the machine is, never a measured rate.
 """
 
 import math
+import subprocess
+import sys
 import time
 
 import pytest
@@ -14,7 +16,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from pneu_plant import messages
 from pneu_plant.plant_node import LOCKSTEP_RESEND_TIMEOUT, MAX_CATCH_UP_TICKS, TICK_NS, PlantNode
@@ -95,9 +97,10 @@ def lockstep():
 
 
 def assert_consecutive(stamps):
-    """Plant time advances exactly one tick per published state: no gap, no repeat."""
+    """Plant time advances exactly one tick per published state: no gap, never backwards (a
+    state published again after a hold or a reset has the stamp it had)."""
     steps = {b - a for a, b in zip(stamps, stamps[1:], strict=False)}
-    assert steps == {TICK_NS}, f'stamp steps seen: {sorted(steps)[:5]} ns'
+    assert steps <= {0, TICK_NS} and TICK_NS in steps, f'stamp steps seen: {sorted(steps)[:5]} ns'
 
 
 def test_a_missed_deadline_is_caught_up(rig):
@@ -213,3 +216,42 @@ def test_lockstep_ticks_once_per_answer_with_one_stamp_everywhere(lockstep):
     assert rig.forces[last] == pytest.approx(area * (y[2] - y[3]), rel=1e-12)
     assert rig.forces[last] > 0.0
     assert 'lockstep: 50 ticks' in rig.plant.latency_summary()
+
+
+def test_a_hold_is_neither_a_stall_nor_a_dead_controller(rig, capfd):
+    assert rig.drive(3.0, 0.05, lambda: rig.plant.voltage == 3.0)
+    hold = rig.probe.create_client(SetBool, 'plant/enable')
+    assert hold.wait_for_service(timeout_sec=5.0)
+
+    def enable(value):
+        future = hold.call_async(SetBool.Request(data=value))
+        assert rig.spin_until(future.done)
+
+    enable(False)
+    held_at = rig.plant.tick_count
+    rig.spin_for(3.0 * MAX_CATCH_UP_TICKS * 1e-3)  # held longer than any catch-up
+    assert rig.plant.tick_count == held_at
+    enable(True)
+    assert rig.drive(3.0, 0.1, lambda: rig.plant.tick_count > held_at + 20)
+    log = capfd.readouterr().err
+    assert 'ticks behind' not in log and 'fail-safe' not in log
+    assert rig.plant.voltage == 3.0
+    assert_consecutive(rig.stamps)  # the release re-publishes the held state, then goes on
+
+
+def test_the_kernel_is_loaded_before_the_clock_starts():
+    """A fresh process: constructing the node loads the compiled tick (a first-tick load would
+    stall the realtime clock by a third of a second)."""
+    script = ('import rclpy\n'
+              'from pneu_plant import kernel\n'
+              'from pneu_plant.plant_node import PlantNode\n'
+              'rclpy.init()\n'
+              'assert not kernel.tick.signatures\n'
+              'node = PlantNode()\n'
+              'print(len(kernel.tick.signatures))\n'
+              'node.destroy_node()\n'
+              'rclpy.shutdown()\n')
+    result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert int(result.stdout.split()[-1]) >= 1

@@ -121,6 +121,10 @@ class ExperimentNode(Node):
         self.end_ns = None
         self.samples = []  # (stamp, x, force) of the trial in progress
         self.trial_stamps = {topic: set() for topic in STREAM_TOPICS}  # stamps inside the trial
+        # Lockstep answers every state; in realtime the controller answers the newest state it has,
+        # so a command per tick is not part of a complete record there (a physical driver's
+        # plant may have no clock_mode at all: then only the state streams are required).
+        self.answered_every_tick = False
         self.last_state_ns = None
         self.last_state_wall = time.monotonic()
 
@@ -246,14 +250,16 @@ class ExperimentNode(Node):
         return 0
 
     def _plant_params_now(self):
-        """The plant's current parameters, as the base every trial changes its factors on."""
+        """The plant's current parameters, as the base every trial changes its factors on; also
+        notes the plant's clock mode (what a complete record is depends on it)."""
         names = [f.name for f in dataclasses.fields(PlantParams)]
         self._wait_until(self.plant_parameters.services_are_ready,
                          f'the parameter services of node {self.plant_name!r}')
-        reply = self._wait(self.plant_parameters.get_parameters(names),
+        reply = self._wait(self.plant_parameters.get_parameters([*names, 'clock_mode']),
                            'reading the plant parameters')
         values = {n: parameter_value_to_python(v)
-                  for n, v in zip(names, reply.values, strict=True)}
+                  for n, v in zip([*names, 'clock_mode'], reply.values, strict=True)}
+        self.answered_every_tick = values.pop('clock_mode') == 'lockstep'
         return PlantParams(**values)
 
     def run_complete_trial(self, index: int, trial: int, base) -> dict:
@@ -306,15 +312,18 @@ class ExperimentNode(Node):
             if time.monotonic() - self.last_state_wall > self.peer_timeout:
                 self.hold_plant(True)
                 raise PeerError(f'trial {trial}: no piston state for {self.peer_timeout:g} s')
-        # The pressures of the last tick and the command answering it follow the last state.
+        # The pressures of the last tick (and in lockstep the command answering it) follow the
+        # last state.
+        required = {topic: stamps for topic, stamps in self.trial_stamps.items()
+                    if topic != messages.COMMAND_TOPIC or self.answered_every_tick}
         deadline = time.monotonic() + TAIL_WAIT
-        while (not all(last_ns in stamps for stamps in self.trial_stamps.values())
+        while (not all(last_ns in stamps for stamps in required.values())
                and time.monotonic() < deadline):
             self._spin_once(0.01)
         self.hold_plant(True)
         self.recorder.close()
         self.recorder = None
-        missing = recording.missing_ticks(self.trial_stamps, start_ns, self.end_ns, TICK_NS)
+        missing = recording.missing_ticks(required, start_ns, self.end_ns, TICK_NS)
         if missing:
             total = int(round(self.duration * 1e9)) // TICK_NS
             raise RecordingGapError('record incomplete: ' + ', '.join(

@@ -51,6 +51,9 @@ class ControllerNode(Node):
                                       self.get_parameter('error_gain').value,
                                       self.get_parameter('derivative_gain').value)
         self.stroke = self.get_parameter('stroke').value
+        # Load the compiled inference now: on the first state of the first step it would stall
+        # a realtime loop for a third of a second.
+        self.controller.infer_scalar(0.0, 0.0)
         self.add_on_set_parameters_callback(self.parameters_callback)
         self.setpoint = None
         self.last_stamp_ns = None
@@ -59,7 +62,7 @@ class ControllerNode(Node):
         self.command_publisher = self.create_publisher(JointState, messages.COMMAND_TOPIC,
                                                        messages.STREAM_QOS)
         self.create_subscription(JointState, messages.STATE_TOPIC, self.state_callback,
-                                 messages.STREAM_QOS)
+                                 messages.LATEST_QOS)
         self.create_subscription(Float64, messages.SETPOINT_TOPIC, self.setpoint_callback,
                                  messages.SETPOINT_QOS)
         self.create_service(Trigger, '~/reset', self.reset_callback)

@@ -23,7 +23,8 @@ come, and ``plant time now - answered stamp`` is the loop latency.
 
 QoS: reliable, keep last 1000, volatile for state and command: a lost message would stall the
 lockstep loop, and a sample a slow reliable reader missed can be re-sent for a second (1000
-ticks) after it was published. A recorder keeps its own, deeper queue (the experiment node's
+ticks) after it was published. The controller subscribes with ``LATEST_QOS`` (depth 1): it
+answers the newest state. A recorder keeps its own, deeper queue (the experiment node's
 ``RECORDER_QOS``, 10 s) and checks every trial for missing ticks. The setpoint is reliable and
 transient-local with depth 1, so a controller started later still gets it.
 """
@@ -47,6 +48,12 @@ VALVE_NAME = 'valve'
 FRAME_ID = 'cylinder'
 
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# A controller's view of the state: only the newest counts. In lockstep there is never more than
+# one unanswered state; in realtime a controller that fell behind answers the newest state, not a
+# queue of stale ones (which would add their age to the loop latency).
+LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 SETPOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,

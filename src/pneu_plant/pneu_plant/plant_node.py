@@ -69,6 +69,8 @@ class PlantNode(Node):
             description='Realtime mode: centre the valve when no command came for this long [s]',
             floating_point_range=[FloatingPointRange(from_value=0.002, to_value=10.0)]))
         self.plant = Plant(self._params_from_node())
+        self.plant.step(self.plant.initial_state(), 2.5)  # load the compiled kernel now, not
+        # in the first tick (that would be a 0.3 s stall of the realtime clock)
         self.clock_mode = self.get_parameter('clock_mode').value
         self.watchdog_timeout = self.get_parameter('watchdog_timeout').value
         _check_mode(self.clock_mode)
@@ -98,12 +100,12 @@ class PlantNode(Node):
         self.create_service(Trigger, '~/reset', self.reset_callback)
         self.create_service(SetBool, '~/enable', self.enable_callback)
 
+        self.wall_start = None  # realtime: wall time of plant time 0; set when the ticking starts
         if self.clock_mode == 'realtime':
-            self.wall_start = time.monotonic()
             self.create_timer(TICK, self.realtime_callback)
         else:
             self.create_timer(LOCKSTEP_RESEND_CHECK, self.resend_callback)
-            self.publish_state()
+        self.publish_state()  # the state at t = 0: the first one to be answered
         self.get_logger().info(
             f'plant up: {self.clock_mode} clock, d = {self.plant.params.bore * 1e3:g} mm, '
             f'Ps = {self.plant.params.supply_pressure / 1e6:g} MPa, '
@@ -150,13 +152,13 @@ class PlantNode(Node):
         return response
 
     def enable_callback(self, request, response):
+        if request.data and not self.enabled:
+            self.wall_start = None  # realtime: the wall clock restarts from here, not from before
         self.enabled = bool(request.data)
         response.success = True
         response.message = 'ticking' if self.enabled else 'held'
-        if self.enabled and self.clock_mode == 'lockstep':
+        if self.enabled:  # the state the loop goes on from (a reset one has no other chance)
             self.publish_state()
-        elif self.enabled:
-            self.wall_start = time.monotonic() - self.tick_count * TICK
         return response
 
     # -- commands -----------------------------------------------------------------------------
@@ -208,6 +210,10 @@ class PlantNode(Node):
         if not self.enabled:
             return
         now = time.monotonic()
+        if self.wall_start is None:  # start, or released after a hold: neither is a stall
+            self.wall_start = now - self.tick_count * TICK
+            if self.last_command_wall is not None:  # the watchdog counts running time only
+                self.last_command_wall = now
         due = int((now - self.wall_start) / TICK) - self.tick_count
         if due > MAX_CATCH_UP_TICKS:
             self.get_logger().warn(f'{due} ticks behind the wall clock: skipping '
