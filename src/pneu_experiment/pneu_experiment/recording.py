@@ -152,7 +152,10 @@ def read_trial(path) -> tuple[dict, dict]:
         for record in reader.iter_metadata():
             if record.name == 'trial':
                 metadata = dict(record.metadata)
-        for _, channel, _, message in reader.iter_decoded_messages():
+        # File order, not log-time order: every array is keyed by stamp, and the messages of one
+        # stamp are copies of each other (a re-published state and its answer), so the sort
+        # the reader would do costs a third of the replay for nothing.
+        for _, channel, _, message in reader.iter_decoded_messages(log_time_order=False):
             topic = channel.topic.lstrip('/')
             stamp = getattr(getattr(message, 'header', None), 'stamp', None)
             stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec if stamp is not None else None
