@@ -2,8 +2,6 @@
 rejected setpoint, and every state gets exactly one answer with its stamp."""
 
 import math
-import subprocess
-import sys
 
 import pytest
 import rclpy
@@ -74,20 +72,3 @@ def test_setpoint_outside_the_stroke_is_rejected(loop):
     spin_until(lambda: False, timeout=0.5)
     assert controller.setpoint == 0.05
 
-
-def test_the_inference_is_loaded_before_the_first_state():
-    """A fresh process: constructing the node loads the compiled inference (loading it on the
-    first state would stall a realtime loop by a third of a second)."""
-    script = ('import rclpy\n'
-              'from pneu_fuzzy_controller import fuzzy_pd\n'
-              'from pneu_fuzzy_controller.controller_node import ControllerNode\n'
-              'rclpy.init()\n'
-              'assert not fuzzy_pd.infer_compiled.signatures\n'
-              'node = ControllerNode()\n'
-              'print(len(fuzzy_pd.infer_compiled.signatures))\n'
-              'node.destroy_node()\n'
-              'rclpy.shutdown()\n')
-    result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
-                            timeout=60)
-    assert result.returncode == 0, result.stderr
-    assert int(result.stdout.split()[-1]) >= 1

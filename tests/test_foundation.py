@@ -86,6 +86,32 @@ def test_nodes_stop_cleanly_on_signals(package, executable, stop_signal, tmp_pat
     assert 'Traceback' not in output
 
 
+@pytest.mark.parametrize('node_module, node_class, compiled', [
+    pytest.param('pneu_plant.plant_node', 'PlantNode', 'pneu_plant.kernel:tick', id='plant'),
+    pytest.param('pneu_fuzzy_controller.controller_node', 'ControllerNode',
+                 'pneu_fuzzy_controller.fuzzy_pd:infer_compiled', id='controller'),
+])
+def test_nodes_load_their_compiled_code_when_built(node_module, node_class, compiled):
+    """In a fresh process, building the node loads its numba code: loading it on the first
+    tick or state stalled the realtime loop by a third of a second."""
+    module, function = compiled.split(':')
+    script = '\n'.join([
+        'import importlib, rclpy',
+        f'compiled = getattr(importlib.import_module({module!r}), {function!r})',
+        f'node_class = getattr(importlib.import_module({node_module!r}), {node_class!r})',
+        'rclpy.init()',
+        'before = len(compiled.signatures)',
+        'node = node_class()',
+        'print(before, len(compiled.signatures))',
+        'node.destroy_node()',
+        'rclpy.shutdown()'])
+    result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    before, after = (int(n) for n in result.stdout.split()[-2:])
+    assert before == 0 and after >= 1
+
+
 def test_host_ros2_stand_in_reports_unknown_packages():
     result = subprocess.run(['ros2', 'run', 'no_such_package', 'x'], capture_output=True,
                             text=True)

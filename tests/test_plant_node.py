@@ -7,8 +7,6 @@ the node must meet however loaded the machine is, never a measured rate.
 """
 
 import math
-import subprocess
-import sys
 import time
 
 import pytest
@@ -238,20 +236,3 @@ def test_a_hold_is_neither_a_stall_nor_a_dead_controller(rig, capfd):
     assert rig.plant.voltage == 3.0
     assert_consecutive(rig.stamps)  # the release re-publishes the held state, then goes on
 
-
-def test_the_kernel_is_loaded_before_the_clock_starts():
-    """A fresh process: constructing the node loads the compiled tick (a first-tick load would
-    stall the realtime clock by a third of a second)."""
-    script = ('import rclpy\n'
-              'from pneu_plant import kernel\n'
-              'from pneu_plant.plant_node import PlantNode\n'
-              'rclpy.init()\n'
-              'assert not kernel.tick.signatures\n'
-              'node = PlantNode()\n'
-              'print(len(kernel.tick.signatures))\n'
-              'node.destroy_node()\n'
-              'rclpy.shutdown()\n')
-    result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
-                            timeout=60)
-    assert result.returncode == 0, result.stderr
-    assert int(result.stdout.split()[-1]) >= 1
