@@ -147,3 +147,30 @@ def test_rhs_does_not_carry_the_slide_through_a_stop(end):
     # Pulled away from the stop, the slide leaves it.
     away = plant.rhs(0.0, np.array([x, 0.0, pressure_2, pressure_1, 0.0]), 2.5)
     assert away[1] * into < 0.0
+
+
+@pytest.mark.parametrize('angle', [pytest.param(a, id=f'{a:g}deg') for a in (30.0, -30.0, 90.0)])
+def test_gravity_on_an_inclined_rig(angle):
+    """Eq. 1 with gravity on the whole moving mass M + m: from rest with equal pressures the slide
+    starts at g sin(theta) less breakaway per mass, then the closed chamber it compresses holds
+    it, A |P1 - P2| balancing (M + m) g sin(theta) to within the breakaway force."""
+    theta = math.radians(angle)
+    plant = plant_for(bore=0.025, inclination=theta, load_mass=10.0)
+    params = plant.params
+    y0 = np.array([0.1, 0.0, 2.0e5, 2.0e5, 0.0])
+    weight = params.moving_mass * params.gravity * math.sin(theta)
+    start = plant.rhs(0.0, y0, 2.5)[1]
+    assert start == pytest.approx((weight - math.copysign(params.breakaway_force, weight))
+                                  / params.moving_mass, rel=1e-12)
+    states = plant.simulate(y0, np.full(5000, 2.5))  # valve centred: both chambers closed
+    y = states[-1]
+    assert (y[0] - 0.1) * weight > 0.0  # it moved downhill
+    assert abs(y[1]) < 1e-6  # and came to rest
+    _, breakaway = kernel.friction_levels(params.kernel_array(), y[2], y[3])
+    assert abs(plant.pneumatic_force(y) + weight) <= breakaway * (1 + 1e-9)
+
+
+def test_a_level_rig_feels_no_gravity():
+    plant = plant_for(bore=0.025, inclination=0.0, load_mass=10.0)
+    states = plant.simulate(np.array([0.1, 0.0, 2.0e5, 2.0e5, 0.0]), np.full(1000, 2.5))
+    assert np.all(states[:, 0] == 0.1)
