@@ -150,3 +150,28 @@ def test_a_design_too_small_for_a_model_loses_that_model_only(tmp_path, capsys, 
         assert set(result['anova_main_effects']) == {'Ts', 'OS', 'ITAE', 'Fmax'}
         assert 'quadratic' in result['skipped']['Ts']
     assert 'main_effects.png' in (tmp_path / 'out' / 'report.html').read_text()
+
+
+def test_desirability_goals_from_a_file(tmp_path):
+    goals = tmp_path / 'goals.yaml'
+    goals.write_text('Fmax: {goal: target, low: 50.0, high: 2000.0, target: 800.0}\nTs: minimize\n')
+    assert analyze.main(['--table', str(analyze.config_path('paper_table4.csv')),
+                         '--out', str(tmp_path / 'out'), '--goals', str(goals)]) == 0
+    optimum = json.loads((tmp_path / 'out' / 'analysis.json').read_text())['optimum']
+    assert set(optimum['responses']) == {'Fmax', 'Ts'}
+    assert optimum['responses']['Fmax']['goal']['goal'] == 'target'
+
+
+@pytest.mark.parametrize('text, needle', [
+    pytest.param('Speed: minimize\n', "'Speed' is not a response", id='unknown-response'),
+    pytest.param('Ts: fastest\n', 'must be minimize, maximize or target', id='unknown-goal'),
+    pytest.param('Ts: {goal: minimize, lower: 0}\n', 'a mapping with "goal"', id='unknown-key'),
+    pytest.param('- Ts\n', 'expected a mapping', id='not-a-mapping'),
+])
+def test_bad_goals_are_rejected_clearly(tmp_path, capsys, text, needle):
+    goals = tmp_path / 'goals.yaml'
+    goals.write_text(text)
+    assert analyze.main(['--table', str(analyze.config_path('paper_table4.csv')),
+                         '--out', str(tmp_path / 'out'), '--goals', str(goals)]) == 2
+    assert needle in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()

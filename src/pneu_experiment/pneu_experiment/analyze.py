@@ -1,7 +1,14 @@
 """``ros2 run pneu_experiment analyze``: RSM and ANOVA of a trials table or MCAP recordings.
 
     analyze --table TRIALS.csv --out DIR [--mcap DIR_OR_FILES...] [--trajectories NPZ]
+            [--goals GOALS.yaml]
     analyze --mcap results/mcap --out DIR          (replay: metrics recomputed from the MCAP)
+
+GOALS.yaml sets the desirability optimum's goals (default: Ts, OS, ITAE minimized, Fmax
+maximized, bounds the observed range), one entry per response that takes part::
+
+    Ts: minimize
+    Fmax: {goal: target, low: 50.0, high: 400.0, target: 200.0, weight: 1.0, importance: 2.0}
 
 Writes ``DIR/analysis.json``, ``DIR/report.html`` and ``DIR/figures/*.png`` and prints a short
 summary. Bad input: a message naming the file, row/column and problem, exit status 2, and
@@ -21,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import yaml
 
 from pneu_experiment import recording, report, stats
 from pneu_experiment.design import config_path, paper_factors, read_factors
@@ -54,7 +62,30 @@ def mcap_files(specs) -> list[Path]:
     return files
 
 
-def analyse(table: pd.DataFrame, factors, excluded, paper_table=None) -> dict:
+GOAL_KEYS = {'goal', 'low', 'high', 'target', 'weight', 'importance'}
+
+
+def read_goals(path) -> dict:
+    """Desirability goals from a YAML file (see the module docstring); ValueError naming the
+    file and the entry when one is not understood."""
+    path = Path(path)
+    document = yaml.safe_load(path.read_text())
+    if not isinstance(document, dict) or not document:
+        raise ValueError(f'{path}: expected a mapping response -> goal')
+    goals = {}
+    for response, goal in document.items():
+        if response not in RESPONSES:
+            raise ValueError(f'{path}: {response!r} is not a response (one of {list(RESPONSES)})')
+        goal = {'goal': goal} if isinstance(goal, str) else goal
+        if not isinstance(goal, dict) or 'goal' not in goal or set(goal) - GOAL_KEYS:
+            raise ValueError(f'{path}: {response}: a goal is minimize, maximize or target, or a '
+                             f'mapping with "goal" and some of {sorted(GOAL_KEYS - {"goal"})}; '
+                             f'got {goal!r}')
+        goals[response] = goal
+    return goals
+
+
+def analyse(table: pd.DataFrame, factors, excluded, paper_table=None, goals=None) -> dict:
     """Everything ``analysis.json`` holds (plus the fitted models, for the figures)."""
     names = [f.name for f in factors]
     responses = [r for r in RESPONSES if r in table.columns]
@@ -86,7 +117,10 @@ def analyse(table: pd.DataFrame, factors, excluded, paper_table=None) -> dict:
         except ValueError as error:
             skip(response, f'no response surface: {error}')
     if result['rsm']:
-        result['optimum'] = stats.desirability_optimum(result['rsm'], table, factors)
+        if goals is not None and set(goals) - set(result['rsm']):
+            raise ValueError(f'desirability goals for {sorted(set(goals) - set(result["rsm"]))}: '
+                             'no response surface was fitted for them')
+        result['optimum'] = stats.desirability_optimum(result['rsm'], table, factors, goals)
     if paper_table is not None:
         paper = {r: stats.anova_main_effects(paper_table, names, r)
                  for r in RESPONSES if r in paper_table.columns}
@@ -115,6 +149,8 @@ def main(args=None):
     parser.add_argument('--trajectories', help='trajectories.npz from the batch path')
     parser.add_argument('--out', required=True, help='output folder')
     parser.add_argument('--factors', help='factors YAML (default: the paper\'s Table 3)')
+    parser.add_argument('--goals', help='desirability goals YAML (default: minimize Ts, OS, '
+                                        'ITAE, maximize Fmax)')
     parser.add_argument('--paper', default=None,
                         help='the paper\'s Table 4 CSV to compare with (default: the packaged '
                              'copy; "none" to skip)')
@@ -148,7 +184,8 @@ def main(args=None):
                                       for r in excluded.itertuples()), stacklevel=1)
         paper_path = options.paper or str(config_path('paper_table4.csv'))
         paper_table = None if paper_path == 'none' else pd.read_csv(paper_path)
-        result = analyse(table, factors, excluded, paper_table)
+        goals = read_goals(options.goals) if options.goals else None
+        result = analyse(table, factors, excluded, paper_table, goals)
         with tempfile.TemporaryDirectory(prefix='.analysis-', dir=out.parent if
                                          out.parent.exists() else None) as scratch:
             scratch = Path(scratch)
