@@ -54,19 +54,13 @@ def bench_batch(repeats=5):
         for trial in trials:
             closed_loop.simulate(trial, controller, 0.1, 8.0)
 
-    elapsed = np.median([_seconds(parallel) for _ in range(repeats)])
-    one_thread = np.median([_seconds(serial) for _ in range(repeats)])
+    elapsed = timed(parallel, repeats)[0] * 1e-6  # median [s]
+    one_thread = timed(serial, repeats)[0] * 1e-6
     simulated = 27 * 8.0
     print(f'batch 27 x 8 s (median of {repeats}): {elapsed:.3f} s wall = '
           f'{simulated / elapsed:.0f}x real time (target >= 1000x) on '
           f'{numba.get_num_threads()} threads; one trial at a time {simulated / one_thread:.0f}x, '
           f'so the threads give {one_thread / elapsed:.2f}x')
-
-
-def _seconds(function):
-    start = time.perf_counter()
-    function()
-    return time.perf_counter() - start
 
 
 def skfuzzy_system():

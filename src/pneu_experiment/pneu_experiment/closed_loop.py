@@ -35,8 +35,8 @@ def _run(packed, y0, setpoint, error_gain, derivative_gain, ranges, corners, off
         previous_error = error
         point[0] = error_gain * error
         point[1] = derivative_gain * rate
-        voltage = infer_compiled(point, ranges, corners, offsets, antecedents, consequents, weights,
-                             connectives, constants, use_product, memberships)
+        voltage = infer_compiled(point, ranges, corners, offsets, antecedents, consequents,
+                                 weights, connectives, constants, use_product, memberships)
         out[k, 0] = k * kernel.TICK
         out[k, 1] = y[0]
         out[k, 2] = y[1]

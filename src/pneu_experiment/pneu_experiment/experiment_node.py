@@ -272,13 +272,14 @@ class ExperimentNode(Node):
                 again = attempt < RECORDING_RETRIES
                 self.get_logger().warn(f'trial {trial}: {reason}; '
                                        + ('running it again' if again else 'giving up'))
-        factors = {f.name: float(self.design.runs[f.name].iloc[index])
-                   for f in self.design.factors}
-        return {'trial': trial, **factors, 'status': f'failed: {reason}'}
+        return {'trial': trial, **self._factors(index), 'status': f'failed: {reason}'}
+
+    def _factors(self, index: int) -> dict:
+        """The factor values of run ``index`` of the design, in actual units."""
+        return {f.name: float(self.design.runs[f.name].iloc[index]) for f in self.design.factors}
 
     def run_trial(self, index: int, trial: int, base) -> dict:
-        factors = {f.name: float(self.design.runs[f.name].iloc[index])
-                   for f in self.design.factors}
+        factors = self._factors(index)
         row = {'trial': trial, **factors}
         self.hold_plant(True)
         try:
@@ -325,7 +326,7 @@ class ExperimentNode(Node):
         self.recorder = None
         missing = recording.missing_ticks(required, start_ns, self.end_ns, TICK_NS)
         if missing:
-            total = int(round(self.duration * 1e9)) // TICK_NS
+            total = (self.end_ns - start_ns) // TICK_NS
             raise RecordingGapError('record incomplete: ' + ', '.join(
                 f'{topic} misses {count} of {total} ticks' for topic, count in missing.items()))
         samples = np.array(self.samples)

@@ -94,10 +94,10 @@ def _full_rank_fit(formula, data, response):
     """OLS fit; a design whose columns are not independent (confounded factors) is refused
     rather than fitted with a pseudo-inverse whose effects mean nothing."""
     model = smf.ols(formula, data=data)
-    exog = model.exog
-    if np.linalg.matrix_rank(exog) < exog.shape[1]:
+    rank, terms = np.linalg.matrix_rank(model.exog), model.exog.shape[1]
+    if rank < terms:
         raise ValueError(f'{response}: the design confounds terms of the model {formula!r} '
-                         f'(rank {np.linalg.matrix_rank(exog)} < {exog.shape[1]} terms)')
+                         f'(rank {rank} < {terms} terms)')
     return model.fit()
 
 
@@ -329,15 +329,15 @@ def compare_with_paper(ours: dict, paper: dict) -> dict:
     ``ours`` and ``paper``: response -> ``anova_main_effects`` result. A verdict is None where
     the response it needs was not analysed (e.g. a design too small for the ANOVA).
     """
-    def dominant(results):
-        return {r: max(contributions(a), key=contributions(a).get) for r, a in results.items()}
-
-    rig_dominant, paper_dominant = dominant(ours), dominant(paper)
+    rig_shares = {r: contributions(a) for r, a in ours.items()}
+    paper_shares = {r: contributions(a) for r, a in paper.items()}
+    rig_dominant = {r: max(c, key=c.get) for r, c in rig_shares.items()}
+    paper_dominant = {r: max(c, key=c.get) for r, c in paper_shares.items()}
     per_response = {}
     for response in ours:
         if response not in paper:
             continue
-        mine, theirs = contributions(ours[response]), contributions(paper[response])
+        mine, theirs = rig_shares[response], paper_shares[response]
         per_response[response] = {
             'contribution_pct': {'rig': mine, 'paper': theirs},
             'ranking': {'rig': sorted(mine, key=mine.get, reverse=True),

@@ -47,7 +47,7 @@ def _trapezoid(x, a, b, c, d):
 
 @njit(cache=True)
 def infer_compiled(inputs, ranges, corners, term_offsets, antecedents, consequents, weights,
-               connectives, constants, use_product, memberships):
+                   connectives, constants, use_product, memberships):
     """One evaluation of the Sugeno system, for loops compiled with numba elsewhere (the batch
     closed loop); the arrays are ``FuzzyPD.kernel_arrays()``, see ``FuzzyPD.infer`` for the
     meaning. ``memberships`` is scratch space, one entry per input term (no allocation in the
@@ -88,8 +88,9 @@ def _infer_many(points, ranges, corners, term_offsets, antecedents, consequents,
                 connectives, constants, use_product, out):
     memberships = np.empty(corners.shape[0])
     for k in range(points.shape[0]):
-        out[k] = infer_compiled(points[k], ranges, corners, term_offsets, antecedents, consequents,
-                            weights, connectives, constants, use_product, memberships)
+        out[k] = infer_compiled(points[k], ranges, corners, term_offsets, antecedents,
+                                consequents, weights, connectives, constants, use_product,
+                                memberships)
 
 
 class FuzzyPD:
@@ -169,8 +170,9 @@ class FuzzyPD:
         self._point[0] = e
         self._point[1] = de
         return infer_compiled(self._point, self._ranges, self._corners, self._offsets,
-                          self._antecedents, self._consequents, self._weights, self._connectives,
-                          self._constants, self._product, self._memberships)
+                              self._antecedents, self._consequents, self._weights,
+                              self._connectives, self._constants, self._product,
+                              self._memberships)
 
     def kernel_arrays(self) -> tuple:
         """The arrays the compiled inference takes (for closed loops compiled elsewhere)."""
