@@ -16,7 +16,7 @@ answered by a command (and answered before the next tick), loop latency p99 (pla
 receipt minus the answered stamp; the worst period's p99), tick period error p99 (the worst
 period's), ticks skipped against the wall clock, watchdog trips, the longest GC pause; for 3
 also the experiment's per-trial loop columns and each trial's Ts, OS, Fmax against
-``pneu_experiment.batch.run_design`` of the same design (the lockstep graph equals it to 1e-9).
+``pneu_offline.batch.run_design`` of the same design (the lockstep graph equals it to 1e-9).
 """
 
 from __future__ import annotations
@@ -120,9 +120,9 @@ def print_periods(statuses) -> None:
 
 def twins(design: str, duration: float, table) -> list[str]:
     """Each realtime trial against its batch twin; the lines to print (with met / NOT met)."""
-    from pneu_experiment.batch import run_design
-    from pneu_experiment.design import load_design
+    from pneu_analysis.design import load_design
     from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
+    from pneu_offline.batch import run_design
     from pneu_plant.model import PlantParams
 
     batch, _ = run_design(load_design(design), PlantParams.default(), FuzzyPD.default(),

@@ -6,7 +6,7 @@ plant). Both use the rig's QoS (reliable publishers, best-effort subscribers) an
 loop styles:
 
 * ``executor``: a SingleThreadedExecutor, one ``spin_once`` per message (rclpy's usual way);
-* ``waitset``: the rig's way (``runtime.StreamLoop``): one wait set built once, the stream's
+* ``waitset``: the rig's way (``StreamLoop``): one wait set built once, the stream's
   messages taken directly, no executor pass per message.
 
     python bench/pingpong.py [--style executor|waitset|both] [--seconds S]
@@ -32,11 +32,11 @@ PING, PONG = 'pingpong/ping', 'pingpong/pong'
 def _node(name):
     import rclpy
 
-    from pneu_contract import runtime
+    from pneu_runtime.program import init, settle_memory
 
-    runtime.init(['--ros-args', '-r', f'__node:={name}'])
+    init(['--ros-args', '-r', f'__node:={name}'])
     node = rclpy.create_node(name)
-    runtime.settle_memory()
+    settle_memory()
     return node
 
 
@@ -52,13 +52,13 @@ def _spinner(node, style, subscription):
     """A function that waits at most ``timeout`` [s] and handles what came."""
     from rclpy.executors import SingleThreadedExecutor
 
-    from pneu_contract import runtime
-
     if style == 'executor':
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         return lambda timeout: executor.spin_once(timeout_sec=timeout)
-    loop = runtime.StreamLoop(node, [subscription])
+    from pneu_runtime.loop import StreamLoop
+
+    loop = StreamLoop(node, [subscription])
     return loop.spin_once
 
 
@@ -66,7 +66,8 @@ def echo(style: str) -> int:
     """Answer every state on PING with the same stamp on PONG until stopped."""
     from sensor_msgs.msg import JointState
 
-    from pneu_contract import messages, runtime
+    from pneu_contract import messages
+    from pneu_runtime.program import POLL_PERIOD, stop_requested
 
     node = _node('pingpong_echo')
     publisher = node.create_publisher(JointState, PONG, messages.STREAM_QOS)
@@ -77,8 +78,8 @@ def echo(style: str) -> int:
 
     spin_once = _spinner(node, style, _subscribe(node, PING, state_callback, style))
     print('echo up', flush=True)
-    while not runtime.stop_requested():
-        spin_once(runtime.POLL_PERIOD)
+    while not stop_requested():
+        spin_once(POLL_PERIOD)
     node.destroy_node()
     return 0
 

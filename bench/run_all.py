@@ -21,10 +21,10 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from pneu_experiment import closed_loop
-from pneu_experiment.batch import run_design
-from pneu_experiment.design import Design
+from pneu_analysis.design import Design
 from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
+from pneu_offline import closed_loop
+from pneu_offline.batch import run_design
 from pneu_plant.model import Plant, PlantParams
 
 

@@ -27,9 +27,9 @@ import itertools
 
 import numpy as np
 
-from pneu_experiment.batch import run_design
-from pneu_experiment.design import Design
+from pneu_analysis.design import Design
 from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
+from pneu_offline.batch import run_design
 from pneu_plant.model import PlantParams
 
 ERROR_GAINS = (20.0, 30.0, 50.0, 70.0, 100.0, 150.0, 200.0)  # [1/m]

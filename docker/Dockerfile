@@ -112,4 +112,4 @@ RUN source /opt/ros/jazzy/setup.bash \
 
 COPY --chmod=0755 docker/entrypoint.sh docker/healthcheck.sh /usr/local/bin/
 ENTRYPOINT ["/usr/local/bin/entrypoint.sh"]
-CMD ["ros2", "launch", "pneu_experiment", "rig.launch.xml", "results_dir:=/results"]
+CMD ["ros2", "launch", "pneu_bringup", "rig.launch.xml", "results_dir:=/results"]

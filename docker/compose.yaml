@@ -3,7 +3,7 @@
 #   mkdir -p results    # else docker creates it for root, and the experiment (uid 1000) cannot write
 #   docker compose -f docker/compose.yaml up --build --abort-on-container-exit \
 #       --exit-code-from experiment
-# The same nodes, parameters and files as src/pneu_experiment/launch/rig.launch.xml, which runs
+# The same nodes, parameters and files as src/pneu_bringup/launch/rig.launch.xml, which runs
 # them in one container (the image's default command); tests/test_launch.py checks that the two
 # agree. The experiment starts once the plant is healthy, i.e. active (docker/healthcheck.sh).
 #

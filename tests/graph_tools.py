@@ -2,7 +2,6 @@
 
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -57,13 +56,6 @@ def read_until(process, needle: str, timeout: float) -> str:
         if needle in text:
             return text
     raise AssertionError(f'{needle!r} not seen within {timeout} s; output:\n' + text)
-
-
-def python_script(path, *args, log=None, env=None):
-    """Start a Python script of the tests as a process of its own group."""
-    return subprocess.Popen([sys.executable, str(path), *args], stdout=log,
-                            stderr=subprocess.STDOUT if log else None, env=env,
-                            start_new_session=True)
 
 
 def wait_for_log(path, needles, timeout: float = 60.0) -> None:

@@ -11,9 +11,9 @@ import sys
 import numpy as np
 import pytest
 
-from pneu_experiment import analyze, explain
-from pneu_experiment.design import paper_factors
-from pneu_experiment.trials import read_trials
+from pneu_analysis import analyze, explain
+from pneu_analysis.design import paper_factors
+from pneu_analysis.trials import read_trials
 from pneu_plant.params import PlantParams
 from pneu_plant.params import config_path as plant_config
 
@@ -169,7 +169,7 @@ def test_plant_params_add_the_model_per_bore(tmp_path, capsys):
 
 def test_without_plant_params_the_plant_package_is_never_imported(tmp_path):
     script = ('import sys, warnings; warnings.simplefilter("ignore")\n'
-              'from pneu_experiment import analyze\n'
+              'from pneu_analysis import analyze\n'
               f'status = analyze.main(["--table", {str(square_table(tmp_path))!r}, "--out", '
               f'{str(tmp_path / "out")!r}])\n'
               'assert status == 0, status\n'

@@ -11,8 +11,9 @@ import pandas as pd
 import pytest
 from rclpy.serialization import serialize_message
 
+from pneu_analysis import analyze, report
 from pneu_contract import messages
-from pneu_experiment import analyze, recording, report
+from pneu_recording import recording
 
 TICK_NS = 1_000_000
 START_NS = 7 * TICK_NS

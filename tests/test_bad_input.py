@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pneu_experiment import analyze
-from pneu_experiment.design import Design, load_design
+from pneu_analysis import analyze
+from pneu_analysis.design import Design, load_design
 
 PAPER = pd.read_csv(analyze.config_path('paper_table4.csv'))
 

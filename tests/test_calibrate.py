@@ -21,13 +21,15 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
-from pneu_contract import messages, runtime
+from pneu_analysis.design import paper_factors
+from pneu_contract import messages
 from pneu_contract.contract import PAPER_VALVE, ValveRange
-from pneu_experiment import batch, calibrate, closed_loop, recording
-from pneu_experiment.design import paper_factors
 from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
+from pneu_offline import batch, calibrate, closed_loop
 from pneu_plant import plant_node
 from pneu_plant.model import Plant, PlantParams
+from pneu_recording import recording
+from pneu_runtime.params import check_startup
 
 FREE = ('viscous_friction', 'sonic_conductance')
 # The rig "measured": +60 % viscous friction, -18 % valve conductance against the default set.
@@ -202,7 +204,7 @@ def test_the_fit_recovers_the_parameters_of_an_emulator_recording(emulator_recor
     loaded = PlantParams.from_yaml(out / 'calibrated.yaml')
     expected = {name: entry['value'] for name, entry in result['parameters'].items()}
     assert loaded == dataclasses.replace(PlantParams.default(), **expected)
-    runtime.check_startup(plant_node.PROGRAM.params, 'plant',
+    check_startup(plant_node.PROGRAM.params, 'plant',
                           ['--ros-args', '--params-file', str(out / 'calibrated.yaml')])
     assert batch.main(['--plant-params', str(out / 'calibrated.yaml'), '--duration', '0.2',
                        '--no-analysis', '--out', str(tmp_path / 'batch')]) == 0
@@ -408,5 +410,5 @@ def test_help_prints_usage_with_examples_and_exits_0(capsys):
     assert stop.value.code == 0
     text = capsys.readouterr().out
     assert text.startswith('usage: calibrate') and '--free NAME[,NAME...]' in text
-    assert 'ros2 run pneu_experiment calibrate --mcap results/mcap' in text
+    assert 'ros2 run pneu_offline calibrate --mcap results/mcap' in text
 

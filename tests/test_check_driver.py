@@ -1,4 +1,4 @@
-"""``check_driver``: its ROS-free judgements (``pneu_experiment.driver_checks``) on arrays, the
+"""``check_driver``: its ROS-free judgements (``pneu_contract.driver_checks``) on arrays, the
 fail-safe judgement on drives simulated with two independent physics (the emulator's model and
 the driver double's), then the checker itself against running drivers: the plant in both clock
 modes and the double pass; each deliberately broken double fails, naming the check.
@@ -10,19 +10,16 @@ import random
 import re
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pneu_experiment import driver_checks as checks
-from pneu_experiment.driver_checks import Drive
+from pneu_contract import driver_checks as checks
+from pneu_contract.driver_checks import Drive
 
 MS = 1_000_000  # [ns]
 RATE = 1000.0  # [Hz]
-DOUBLE = Path(__file__).resolve().parent / 'driver_double.py'
 
 
 def grid(count=2000, period_ns=MS, jitter_ns=0.0, seed=1):
@@ -146,7 +143,7 @@ def emulator(openings):
 
 
 def double(openings):
-    from driver_double import Piston
+    from pneu_contract.testing.driver_double import Piston
 
     piston, positions = Piston(), []
     for opening in openings:
@@ -232,7 +229,7 @@ def stop(process):
 TEN_VOLTS = ['-p', 'valve_min_voltage:=0.0', '-p', 'valve_centre_voltage:=5.0',
              '-p', 'valve_max_voltage:=10.0']
 PLANT = ['ros2', 'run', 'pneu_plant', 'plant', '--ros-args']
-DOUBLE_COMMAND = [sys.executable, str(DOUBLE)]
+DOUBLE_COMMAND = ['ros2', 'run', 'pneu_contract', 'driver_double']
 
 
 @pytest.mark.graph
@@ -254,7 +251,7 @@ def test_check_driver_on_a_running_driver(request, tmp_path, driver, checker_arg
     env = dict(os.environ, ROS_DOMAIN_ID=domain_id(request))
     process = start(driver, env)
     try:
-        checker = subprocess.run(['ros2', 'run', 'pneu_experiment', 'check_driver',
+        checker = subprocess.run(['ros2', 'run', 'pneu_contract', 'check_driver',
                                   '--ros-args', *checker_args], capture_output=True, text=True,
                                  env=env, cwd=tmp_path, timeout=120)
     finally:
@@ -294,7 +291,7 @@ def test_the_double_stops_cleanly_and_never_imports_the_plant(request, stop_sign
 def test_the_checker_stops_at_once_on_a_signal(request, tmp_path, stop_signal):
     """Waiting for a driver that never comes, a stop signal ends it as an interrupted job."""
     env = dict(os.environ, ROS_DOMAIN_ID=domain_id(request))
-    process = subprocess.Popen(['ros2', 'run', 'pneu_experiment', 'check_driver', '--ros-args',
+    process = subprocess.Popen(['ros2', 'run', 'pneu_contract', 'check_driver', '--ros-args',
                                 '-p', 'discovery_timeout:=60.0'], stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True, env=env, cwd=tmp_path)
     time.sleep(3.0)

@@ -62,7 +62,7 @@ def test_a_failed_trial_is_logged_without_metrics():
 @pytest.fixture(scope='module')
 def analysed(tmp_path_factory):
     """A results folder whose analysis (of the paper's Table 4) has a desirability optimum."""
-    from pneu_experiment import analyze
+    from pneu_analysis import analyze
 
     folder = tmp_path_factory.mktemp('analysed')
     assert analyze.main(['--table', str(analyze.config_path('paper_table4.csv')),

@@ -14,25 +14,30 @@ from graph_tools import read_until
 from test_packaging import console_scripts
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ('pneu_contract', 'pneu_plant', 'pneu_fuzzy_controller', 'pneu_experiment')
+PACKAGES = ('pneu_runtime', 'pneu_contract', 'pneu_plant', 'pneu_fuzzy_controller',
+            'pneu_recording', 'pneu_analysis', 'pneu_offline', 'pneu_experiment', 'pneu_bringup')
 CORE_MODULES = (
-    'pneu_contract.contract', 'pneu_contract.resources',
+    'pneu_runtime', 'pneu_runtime.status', 'pneu_runtime.resources', 'pneu_contract.contract',
     'pneu_plant.params', 'pneu_plant.kernel', 'pneu_plant.model',
     'pneu_fuzzy_controller.fis', 'pneu_fuzzy_controller.fuzzy_pd',
-    'pneu_experiment.design', 'pneu_experiment.metrics', 'pneu_experiment.closed_loop',
-    'pneu_experiment.trials', 'pneu_experiment.stats', 'pneu_experiment.recording',
-    'pneu_experiment.report', 'pneu_experiment.analyze', 'pneu_experiment.batch',
-    'pneu_experiment.provenance', 'pneu_experiment.trial_record', 'pneu_experiment.explain',
-    'pneu_experiment.confirmation', 'pneu_experiment.calibrate', 'pneu_experiment.driver_checks',
+    'pneu_analysis.design', 'pneu_analysis.metrics', 'pneu_offline.closed_loop',
+    'pneu_analysis.trials', 'pneu_analysis.stats', 'pneu_recording.recording',
+    'pneu_analysis.report', 'pneu_analysis.analyze', 'pneu_offline.batch',
+    'pneu_experiment.provenance', 'pneu_experiment.trial_record', 'pneu_analysis.explain',
+    'pneu_analysis.confirmation', 'pneu_offline.calibrate', 'pneu_contract.driver_checks',
 )
 ENTRY_POINTS = sorted(console_scripts())
 
 
 def test_every_issue_executable_is_declared():
-    assert set(ENTRY_POINTS) == {('pneu_plant', 'plant'), ('pneu_fuzzy_controller', 'controller'),
-                                 ('pneu_experiment', 'experiment'), ('pneu_experiment', 'analyze'),
-                                 ('pneu_experiment', 'batch'), ('pneu_experiment', 'calibrate'),
-                                 ('pneu_experiment', 'check_driver')}
+    assert set(ENTRY_POINTS) == {
+        ('pneu_plant', 'plant'), ('pneu_fuzzy_controller', 'controller'),
+        ('pneu_experiment', 'experiment'), ('pneu_analysis', 'analyze'),
+        ('pneu_offline', 'batch'), ('pneu_offline', 'calibrate'),
+        ('pneu_contract', 'check_driver'), ('pneu_contract', 'driver_double'),
+        # the old names, thin aliases for one release
+        ('pneu_experiment', 'analyze'), ('pneu_experiment', 'batch'),
+        ('pneu_experiment', 'calibrate'), ('pneu_experiment', 'check_driver')}
 
 
 def test_ament_index_lists_the_packages():
@@ -48,7 +53,8 @@ def test_executable_is_where_ros2_run_looks(package, executable):
 
 @pytest.mark.parametrize('executable', ['analyze', 'batch'])
 def test_command_line_tools_answer_help(executable):
-    result = subprocess.run(['ros2', 'run', 'pneu_experiment', executable, '--help'],
+    package = 'pneu_analysis' if executable == 'analyze' else 'pneu_offline'
+    result = subprocess.run(['ros2', 'run', package, executable, '--help'],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0
     assert '--out' in result.stdout

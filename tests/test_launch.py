@@ -1,4 +1,4 @@
-"""src/pneu_experiment/launch/rig.launch.xml, read with xml.etree (ros2 launch is not on PyPI, so
+"""src/pneu_bringup/launch/rig.launch.xml, read with xml.etree (ros2 launch is not on PyPI, so
 the host cannot run it): every node is a declared executable, every parameter one the node has
 with a value it accepts, every file it names exists and is installed, every $(var) is an <arg>;
 and docker/compose.yaml starts the same nodes with the same parameters."""
@@ -11,7 +11,7 @@ import pytest
 import yaml
 from test_packaging import DOCKER, DOCKERFILE, SRC, console_scripts, installed_files
 
-LAUNCH = SRC / 'pneu_experiment' / 'launch' / 'rig.launch.xml'
+LAUNCH = SRC / 'pneu_bringup' / 'launch' / 'rig.launch.xml'
 ROOT_ELEMENT = ElementTree.parse(LAUNCH).getroot()
 ARGS = {arg.get('name'): arg.get('default') for arg in ROOT_ELEMENT.iter('arg')}
 NODES = {node.get('exec'): node for node in ROOT_ELEMENT.iter('node')}
@@ -117,9 +117,9 @@ def resolve_vars_only(text: str) -> str:
 
 
 def test_the_launch_file_is_installed_where_ros2_launch_finds_it():
-    assert installed_files('pneu_experiment').get('share/pneu_experiment/launch/rig.launch.xml') \
+    assert installed_files('pneu_bringup').get('share/pneu_bringup/launch/rig.launch.xml') \
         == LAUNCH
-    assert 'CMD ["ros2", "launch", "pneu_experiment", "rig.launch.xml"' in DOCKERFILE
+    assert 'CMD ["ros2", "launch", "pneu_bringup", "rig.launch.xml"' in DOCKERFILE
 
 
 COMPOSE = yaml.safe_load((DOCKER / 'compose.yaml').read_text())['services']

@@ -57,7 +57,8 @@ PYTHON_IMPORTS = {
 # What a wheel imports without declaring it (scikit-fuzzy 0.5).
 UNDECLARED_REQUIREMENTS = {'scikit-fuzzy': ('networkx', 'packaging')}
 # Manifest keys that are no import: rig.launch.xml needs ros2 launch and its XML front end.
-NOT_IMPORTED = {'pneu_experiment': {'launch_ros', 'launch_xml', 'ros2launch'}}
+NOT_IMPORTED = {'pneu_bringup': {'launch_ros', 'launch_xml', 'ros2launch', 'pneu_plant',
+                                 'pneu_fuzzy_controller', 'pneu_experiment'}}
 
 
 # -- helpers (tests/test_launch.py uses them too) ----------------------------------------------
@@ -207,7 +208,7 @@ def test_every_manifest_key_resolves(package):
 def test_every_import_is_declared(package, part):
     """Modules need exec_depends for what they import; tests may also use test_depends."""
     if part == 'run':
-        files, declared = (SRC / package / package).glob('*.py'), run_keys(package)
+        files, declared = (SRC / package / package).rglob('*.py'), run_keys(package)
     else:
         files, declared = (SRC / package / 'test').glob('*.py'), all_keys(package)
     for module in sorted(imports(files) - {package}):
@@ -219,7 +220,7 @@ def test_every_import_is_declared(package, part):
 def test_every_run_time_key_is_imported(package):
     """No dead exec_depend: each is imported by the package's modules (or listed as used
     otherwise, in NOT_IMPORTED)."""
-    used = {key_of(m) for m in imports((SRC / package / package).glob('*.py')) - {package}}
+    used = {key_of(m) for m in imports((SRC / package / package).rglob('*.py')) - {package}}
     unused = run_keys(package) - used - NOT_IMPORTED.get(package, set())
     assert not unused, f'{package}: exec_depend on {sorted(unused)}, which it does not import'
 
@@ -372,7 +373,7 @@ def test_numba_warm_up_compiles_and_reloads_every_cached_function(tmp_path):
     for package in PACKAGES:
         shutil.copytree(SRC / package / package, tmp_path / package,
                         ignore=shutil.ignore_patterns('__pycache__'))
-        if (SRC / package / 'config').is_dir():  # where pneu_contract.resources looks first
+        if (SRC / package / 'config').is_dir():  # where pneu_runtime.resources looks first
             shutil.copytree(SRC / package / 'config', tmp_path / 'config', dirs_exist_ok=True)
     env = {**os.environ, 'PYTHONPATH': str(tmp_path)}
     for argv in ([], ['--verify']):

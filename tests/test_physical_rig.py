@@ -7,7 +7,6 @@ wait for ``experiment/continue``."""
 import json
 import subprocess
 import time
-from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -15,17 +14,15 @@ import rclpy
 from graph_tools import (
     LOOSE_LOOP_LIMITS,
     experiment,
-    python_script,
     read_until,
     without_package,
 )
 from launch_graph import ros2_run, stop
 from std_srvs.srv import Trigger
 
-from pneu_experiment import recording
+from pneu_recording import recording
 
 pytestmark = pytest.mark.graph
-DOUBLE = Path(__file__).resolve().parent / 'driver_double.py'
 DURATION = 1.5  # [s]
 
 
@@ -34,7 +31,7 @@ def rig(tmp_path):
     """The driver double and the controller, neither able to import pneu_plant."""
     env = without_package('pneu_plant')
     log = (tmp_path / 'nodes.log').open('wb')
-    nodes = [python_script(DOUBLE, log=log, env=env),
+    nodes = [ros2_run('pneu_contract', 'driver_double', log=log, env=env),
              ros2_run('pneu_fuzzy_controller', 'controller', log=log, env=env)]
     time.sleep(2.0)
     yield env

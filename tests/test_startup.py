@@ -11,9 +11,9 @@ import pytest
 pytestmark = pytest.mark.graph
 
 NODE_PROGRAMS = [('pneu_plant', 'plant'), ('pneu_fuzzy_controller', 'controller'),
-                 ('pneu_experiment', 'experiment'), ('pneu_experiment', 'check_driver')]
-COMMAND_LINE_TOOLS = [('pneu_experiment', 'analyze'), ('pneu_experiment', 'batch'),
-                      ('pneu_experiment', 'calibrate')]
+                 ('pneu_experiment', 'experiment'), ('pneu_contract', 'check_driver')]
+COMMAND_LINE_TOOLS = [('pneu_analysis', 'analyze'), ('pneu_offline', 'batch'),
+                      ('pneu_offline', 'calibrate')]
 RANGE = re.compile(r'\[-?[\d.e+-]+, -?[\d.e+-]+\]')  # e.g. [0.001, 0.5]
 
 
@@ -114,7 +114,7 @@ def test_a_bad_params_file_is_named_in_one_line(text, words, tmp_path):
                  ['fis_file', "'/missing.fis'", 'No such file'], id='controller-fis-file'),
     pytest.param('pneu_fuzzy_controller', 'controller', ['-p', 'error_gain:=-1.0'],
                  ['error_gain', '-1.0', 'allowed range'], id='controller-gain'),
-    pytest.param('pneu_experiment', 'check_driver', ['-p', 'probe_opening:=2.0'],
+    pytest.param('pneu_contract', 'check_driver', ['-p', 'probe_opening:=2.0'],
                  ['probe_opening', '2.0', '[0.005, 0.5]'], id='check-driver-opening'),
     pytest.param('pneu_experiment', 'experiment', ['-p', 'duration:=.inf'],
                  ['duration', 'inf', 'not finite'], id='experiment-duration'),

@@ -1,5 +1,5 @@
 """Start the rig's node graph (plant, controller, experiment) and wait for the experiment to
-finish: the host's stand-in for `ros2 launch pneu_experiment rig.launch.xml` (ros2 launch is not
+finish: the host's stand-in for `ros2 launch pneu_bringup rig.launch.xml` (ros2 launch is not
 on PyPI; the container has it).
 
     python tools/launch_graph.py --results results [--design FILE] [--duration S]

@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 from numba.core.registry import CPUDispatcher
 
-MODULES = ('pneu_plant.kernel', 'pneu_fuzzy_controller.fuzzy_pd', 'pneu_experiment.closed_loop',
-           'pneu_experiment.calibrate')
+MODULES = ('pneu_plant.kernel', 'pneu_fuzzy_controller.fuzzy_pd', 'pneu_offline.closed_loop',
+           'pneu_offline.calibrate')
 
 
 def exercise():
     """Call every compiled function through the API the nodes and the batch path use."""
-    from pneu_experiment import calibrate, closed_loop
     from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
+    from pneu_offline import calibrate, closed_loop
     from pneu_plant.model import Plant, PlantParams
 
     params = PlantParams.default()

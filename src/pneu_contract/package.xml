@@ -10,13 +10,12 @@
   <!-- Every key is a Jazzy package or a rosdep key resolving on noble (docker/upstream_keys.yaml)
        or ours (rosdep/pneu_rig.yaml); tests/test_packaging.py checks the imports against them. -->
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>pneu_runtime</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

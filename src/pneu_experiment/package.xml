@@ -9,33 +9,23 @@
 
   <!-- Every key is a Jazzy package or a rosdep key resolving on noble (docker/upstream_keys.yaml)
        or ours (rosdep/pneu_rig.yaml); tests/test_packaging.py checks the imports against them.
-       pneu_plant: the batch path, the calibration and the emulator rig use its physics; a run
-       on the physical rig (rig:=physical) does not start its node. -->
+       pneu_plant: the emulator rig reads the plant's parameter table (PlantParams) to set
+       each trial's factors; a run on the physical rig (rig:=physical) never imports it.
+       pneu_fuzzy_controller: the FIS file's digest, for the experiment's definition. -->
   <exec_depend>pneu_contract</exec_depend>
   <exec_depend>pneu_plant</exec_depend>
   <exec_depend>pneu_fuzzy_controller</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-numba-pip</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-pandas</exec_depend>
-  <exec_depend>python3-statsmodels-pip</exec_depend>
-  <exec_depend>python3-pydoe3-pip</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- rig.launch.xml: ros2 launch and its XML front end (the container has them) -->
-  <exec_depend>launch_ros</exec_depend>
-  <exec_depend>launch_xml</exec_depend>
-  <exec_depend>ros2launch</exec_depend>
+  <exec_depend>pneu_runtime</exec_depend>
+  <exec_depend>pneu_recording</exec_depend>
+  <exec_depend>pneu_analysis</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -83,20 +83,6 @@ def recording_qos(offered) -> QoSProfile:
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-def take_messages(subscription) -> list:
-    """Every message waiting on ``subscription``, oldest first, taken without an executor (as
-    ``rclpy.wait_for_message`` takes its one): a few microseconds a message, where an executor
-    pass costs hundreds on a loaded machine, too slow to keep up with a 1 kHz stream. The
-    subscription must not be in an executor too."""
-    taken = []
-    with subscription.handle:
-        while True:
-            info = subscription.handle.take_message(subscription.msg_type, subscription.raw)
-            if info is None:
-                return taken
-            taken.append(info[0])
-
-
 def as_reported(qos: QoSProfile) -> QoSProfile:
     """``qos`` as the graph reports an endpoint's profile (``get_publishers_info_by_topic``):
     unset durations infinite, system-default liveliness automatic. Compare a profile read from

@@ -58,11 +58,12 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from pneu_contract import contract, messages, runtime
-from pneu_contract.runtime import Param
-from pneu_experiment import provenance, recording
-from pneu_experiment.design import DEFAULT_DURATION, DEFAULT_SETPOINT, KINDS, load_design
-from pneu_experiment.metrics import step_metrics
+from pneu_analysis.design import DEFAULT_DURATION, DEFAULT_SETPOINT, KINDS, load_design
+from pneu_analysis.metrics import step_metrics
+from pneu_analysis.trials import TrialsWriter, trial_status
+from pneu_contract import contract, messages
+from pneu_contract.parameters import valve_range
+from pneu_experiment import provenance
 from pneu_experiment.trial_record import (
     LoopLimits,
     RecordRules,
@@ -73,7 +74,11 @@ from pneu_experiment.trial_record import (
     rate_problems,
     stream_quality,
 )
-from pneu_experiment.trials import TrialsWriter, trial_status
+from pneu_recording import recording
+from pneu_runtime.loop import StreamLoop
+from pneu_runtime.params import Param, StartupError, declare
+from pneu_runtime.program import POLL_PERIOD, NodeProgram, stop_requested, stop_signals_interrupt
+from pneu_runtime.status import ExitStatus
 
 RIGS = ('emulator', 'physical')
 # What of the controller and the plant node defines an experiment (besides the physics).
@@ -138,13 +143,13 @@ PARAMS = tuple(dataclasses.replace(param, read_only=True) for param in (
     Param('confirm', False, 'After the analysis, run the desirability optimum as one more trial '
           'and compare it with its prediction'),
 ))
-PROGRAM = runtime.NodeProgram(
+PROGRAM = NodeProgram(
     executable='pneu_experiment experiment', node_name='experiment',
     summary='Runs a design on the rig (plant and controller must be running), records every '
             'trial to MCAP, writes trials.csv and analyses it.\n'
             'Exit status: 0 done, 2 bad parameters, 3 a peer was lost, 4 done with failed '
             'trials, 5 the analysis failed, 130 interrupted.',
-    params=PARAMS, interrupted_status=runtime.EXIT_INTERRUPTED,
+    params=PARAMS, interrupted_status=ExitStatus.INTERRUPTED,
     examples=('ros2 run pneu_experiment experiment --ros-args -p results_dir:=results/run1',
               'ros2 run pneu_experiment experiment --ros-args -p design:=box_behnken '
               '-p duration:=4.0 -p results_dir:=results/bb',
@@ -173,7 +178,7 @@ class ExperimentNode(Node):
 
     def __init__(self):
         super().__init__('experiment')
-        self.settings = runtime.declare(self, PARAMS)
+        self.settings = declare(self, PARAMS)
         value = self.settings
         self.rig = value['rig']
         self.design = load_design(value['design'])
@@ -219,8 +224,8 @@ class ExperimentNode(Node):
         self.answers_from_ns = 0  # answers are expected for states from this stamp on
         self.progress_label = ''
         self.window_started = None
-        # The 1 kHz streams are taken without an executor pass (runtime.StreamLoop).
-        self.loop = runtime.StreamLoop(self)
+        # The 1 kHz streams are taken without an executor pass (StreamLoop).
+        self.loop = StreamLoop(self)
         self.get_logger().info(f'experiment up: {self.rig} rig, {len(self.design.runs)} runs, '
                                f'results in {self.results}')
 
@@ -250,7 +255,7 @@ class ExperimentNode(Node):
     def start_recording(self) -> None:
         """Subscribe to every stream with the QoS its publishers offer (as rosbag2 adapts).
 
-        The loop takes their messages directly (``runtime.StreamLoop``), a few microseconds a
+        The loop takes their messages directly (``StreamLoop``), a few microseconds a
         message, where an executor pass per message costs 150-250 us and falls behind four
         1 kHz streams on two loaded cores.
         """
@@ -292,7 +297,7 @@ class ExperimentNode(Node):
     def _spin_once(self, timeout: float) -> None:
         """Wait at most ``timeout`` [s] for anything of the node: take the streams' messages,
         run services, parameters and diagnostics."""
-        if runtime.stop_requested():
+        if stop_requested():
             raise KeyboardInterrupt
         self.loop.spin_once(timeout)
 
@@ -304,7 +309,7 @@ class ExperimentNode(Node):
     def _wait(self, future, what: str):
         deadline = time.monotonic() + self.settings['peer_timeout']
         while not future.done() and time.monotonic() < deadline:
-            self._spin_once(runtime.POLL_PERIOD)
+            self._spin_once(POLL_PERIOD)
         if not future.done():
             raise PeerError(f'no reply to {what} within {self.settings["peer_timeout"]:g} s: is '
                             'the node running?')
@@ -316,7 +321,7 @@ class ExperimentNode(Node):
         while not ready():
             if time.monotonic() > deadline:
                 raise PeerError(f'{what} not available after {timeout:g} s')
-            self._spin_once(runtime.POLL_PERIOD)
+            self._spin_once(POLL_PERIOD)
 
     def _call(self, client, request, what: str):
         self._wait_until(client.service_is_ready, f'service {client.srv_name} ({what})')
@@ -355,7 +360,7 @@ class ExperimentNode(Node):
         # One diagnostics message gives the driver's watchdog count before the first trial.
         deadline = time.monotonic() + 2.0 * contract.DIAGNOSTICS_PERIOD + 0.5
         while math.isnan(self.driver_trips) and time.monotonic() < deadline:
-            self._spin_once(runtime.POLL_PERIOD)
+            self._spin_once(POLL_PERIOD)
         if math.isnan(self.driver_trips):
             self.get_logger().warn(f'no {messages.DIAGNOSTICS_TOPIC} from the driver: its '
                                    'watchdog trips are not counted')
@@ -393,7 +398,7 @@ class ExperimentNode(Node):
                                       [*names, *PLANT_NODE_DEFINITION])
         self.plant_node_settings = {name: values.pop(name) for name in PLANT_NODE_DEFINITION}
         self.clock_mode = self.plant_node_settings['clock_mode']
-        plant_valve = runtime.valve_range(self.plant_node_settings)
+        plant_valve = valve_range(self.plant_node_settings)
         if plant_valve != self.valve:
             raise ValueError(f"the plant's valve range {_volts(plant_valve)} and the "
                              f"controller's {_volts(self.valve)} differ: give both the same "
@@ -461,7 +466,7 @@ class ExperimentNode(Node):
         self.proceed = False
         reminded = time.monotonic()
         while not self.proceed:
-            self._spin_once(runtime.POLL_PERIOD)
+            self._spin_once(POLL_PERIOD)
             if time.monotonic() - reminded > 30.0:
                 self.get_logger().info(f'still waiting for {service}: {instruction}')
                 reminded = time.monotonic()
@@ -502,7 +507,7 @@ class ExperimentNode(Node):
             self.wait_for_graph()
             controller = self.read_parameters(
                 self.controller_parameters, self.controller_name, CONTROLLER_DEFINITION)
-            self.valve = runtime.valve_range(controller)
+            self.valve = valve_range(controller)
             self.stroke = controller['stroke']
             base = self.plant_base() if self.rig == 'emulator' else None
             self.check_setpoint()
@@ -514,12 +519,12 @@ class ExperimentNode(Node):
             self.get_logger().error(f'experiment cannot start: {error}')
             return EXIT_PEER_LOST
         except ValueError as error:  # settings that do not fit: the peers', the design's, ...
-            raise runtime.StartupError(str(error)) from None
+            raise StartupError(str(error)) from None
         try:
             writer = TrialsWriter(self.results / 'trials.csv',
                                   [f.name for f in self.design.factors])
         except ValueError as error:  # a trials.csv that cannot be read or extended
-            raise runtime.StartupError(str(error)) from None
+            raise StartupError(str(error)) from None
         try:
             if base is not None:
                 _write_ros_parameters(self.results / 'plant_params.yaml',
@@ -612,7 +617,7 @@ class ExperimentNode(Node):
         client = self.controller_reset_client
         pending, sent = None, 0.0
         while time.monotonic() < deadline:
-            self._spin_once(runtime.POLL_PERIOD)
+            self._spin_once(POLL_PERIOD)
             if who == 'driver' and self.last_state_wall != states_before:
                 return True
             if who != 'controller':
@@ -861,16 +866,16 @@ class ExperimentNode(Node):
         return arguments
 
     def analyse(self, extra=()) -> int:
-        from pneu_experiment import analyze
+        from pneu_analysis import analyze
 
-        with runtime.stop_signals_interrupt():  # the analysis writes all or nothing
+        with stop_signals_interrupt():  # the analysis writes all or nothing
             status = analyze.main([*self.analysis_arguments(), *extra])
         return 0 if status == 0 else EXIT_ANALYSIS_FAILED
 
     def confirm(self, base) -> int:
         """Run the desirability optimum as one more trial; compare it with the prediction."""
-        from pneu_experiment.confirmation import optimum_factors
-        from pneu_experiment.design import Design
+        from pneu_analysis.confirmation import optimum_factors
+        from pneu_analysis.design import Design
 
         try:
             factors = optimum_factors(self.results / 'analysis.json')

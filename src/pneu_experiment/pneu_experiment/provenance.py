@@ -22,7 +22,9 @@ import yaml
 DEFINITION_FILE = 'experiment.yaml'
 DISTRIBUTIONS = ('numpy', 'scipy', 'numba', 'pandas', 'statsmodels', 'pyDOE3', 'mcap',
                  'mcap-ros2-support', 'matplotlib', 'scikit-fuzzy')
-ROS_PACKAGES = ('pneu_contract', 'pneu_plant', 'pneu_fuzzy_controller', 'pneu_experiment')
+ROS_PACKAGES = ('pneu_runtime', 'pneu_contract', 'pneu_plant', 'pneu_fuzzy_controller',
+                'pneu_recording', 'pneu_analysis', 'pneu_offline', 'pneu_experiment',
+                'pneu_bringup')
 
 
 class DefinitionMismatchError(ValueError):
@@ -33,7 +35,7 @@ def definition(design, setpoint: float, duration: float, rig: str, controller: d
                plant: dict | None) -> dict:
     """The definition of an experiment: what must match for a resume.
 
-    ``design``: a ``pneu_experiment.design.Design``; ``controller``/``plant``: parameter name ->
+    ``design``: a ``pneu_analysis.design.Design``; ``controller``/``plant``: parameter name ->
     value (``plant`` None on a physical rig: its settings are the operator's).
     """
     runs = [{'trial': int(row['trial']), **{f.name: float(row[f.name]) for f in design.factors}}

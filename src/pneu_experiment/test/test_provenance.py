@@ -3,8 +3,8 @@
 import pytest
 import yaml
 
+from pneu_analysis.design import Design
 from pneu_experiment import provenance
-from pneu_experiment.design import Design
 
 
 def definition(**changes):

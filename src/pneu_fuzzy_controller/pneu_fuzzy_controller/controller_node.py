@@ -7,8 +7,8 @@ term. A new setpoint starts a new step: its first command has no derivative term
 (the paper's 0-5 V, 2.5 V centre) is mapped onto the valve's own voltage range. ``~/reset``
 (std_srvs/Trigger) clears the derivative memory and reports the active setpoint.
 
-The states are taken without an executor pass each (``runtime.StreamLoop``); ``realtime_priority``
-and ``cpu`` ask for SCHED_FIFO and a core as the plant does (``runtime.apply_scheduling``).
+The states are taken without an executor pass each (``StreamLoop``); ``realtime_priority``
+and ``cpu`` ask for SCHED_FIFO and a core as the plant does (``apply_scheduling``).
 """
 
 from __future__ import annotations
@@ -16,20 +16,24 @@ from __future__ import annotations
 import math
 import time
 
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from pneu_contract import messages, runtime
+from pneu_contract import messages
 from pneu_contract.contract import ValveRange
-from pneu_contract.runtime import Param
+from pneu_contract.parameters import valve_params, valve_range
 from pneu_fuzzy_controller.fuzzy_pd import (
     DEFAULT_DERIVATIVE_GAIN,
     DEFAULT_ERROR_GAIN,
     FuzzyPD,
     check_gain,
 )
+from pneu_runtime.params import Param, check_changes, declare, rejected
+from pneu_runtime.program import NodeProgram, settle_memory, spin
+from pneu_runtime.scheduling import apply_scheduling, scheduling_params
 
 PARAMS = (
     Param('error_gain', DEFAULT_ERROR_GAIN, 'Ke: FIS input e = Ke * (setpoint - position)',
@@ -39,10 +43,10 @@ PARAMS = (
     Param('fis_file', '', 'MATLAB .fis file of the fuzzy system; empty = the packaged default'),
     Param('stroke', 0.2, 'Stroke of the cylinder: setpoints must lie in [0, stroke]', 1e-3, 5.0,
           unit='m'),
-    *runtime.valve_params('Valve coil voltage'),
-    *runtime.scheduling_params(),
+    *valve_params('Valve coil voltage'),
+    *scheduling_params(),
 )
-PROGRAM = runtime.NodeProgram(
+PROGRAM = NodeProgram(
     executable='pneu_fuzzy_controller controller', node_name='controller',
     summary=__doc__.split('\n\n')[0].replace('``', ''), params=PARAMS,
     examples=('ros2 run pneu_fuzzy_controller controller --ros-args -p error_gain:=50.0',
@@ -55,8 +59,8 @@ class ControllerNode(Node):
 
     def __init__(self):
         super().__init__('controller')
-        values = runtime.declare(self, PARAMS)
-        self.valve = runtime.valve_range(values)
+        values = declare(self, PARAMS)
+        self.valve = valve_range(values)
         self.fis_file = values['fis_file']
         self.controller = self._build(self.fis_file, values['error_gain'],
                                       values['derivative_gain'])
@@ -99,11 +103,11 @@ class ControllerNode(Node):
         low, high = self.controller.fis.output.range
         return ValveRange(low, (low + high) / 2.0, high)
 
-    def parameters_callback(self, parameters) -> runtime.SetParametersResult:
+    def parameters_callback(self, parameters) -> SetParametersResult:
         """Validate gains, FIS file and stroke together; apply all or nothing."""
-        problems = runtime.check_changes(PARAMS, parameters)
+        problems = check_changes(PARAMS, parameters)
         if problems:
-            return runtime.rejected(problems)
+            return rejected(problems)
         values = {'fis_file': self.fis_file,
                   'error_gain': self.controller.error_gain,
                   'derivative_gain': self.controller.derivative_gain,
@@ -115,14 +119,14 @@ class ControllerNode(Node):
             controller = self._build(values['fis_file'], values['error_gain'],
                                      values['derivative_gain'])
         except ValueError as error:
-            return runtime.rejected([str(error)])
+            return rejected([str(error)])
         if self.setpoint is not None and not 0.0 <= self.setpoint <= values['stroke']:
-            return runtime.rejected([f"stroke = {values['stroke']!r} m would leave the active "
+            return rejected([f"stroke = {values['stroke']!r} m would leave the active "
                                      f'setpoint {self.setpoint} m outside [0, stroke]'])
         self.controller = controller
         self.fis_file = values['fis_file']
         self.stroke = values['stroke']
-        return runtime.rejected([])
+        return rejected([])
 
     def setpoint_callback(self, message: Float64):
         value = float(message.data)
@@ -140,7 +144,7 @@ class ControllerNode(Node):
         self.setpoint = value
 
     def reset_callback(self, request, response):
-        runtime.settle_memory()  # between trials: no full garbage collection in the next one
+        settle_memory()  # between trials: no full garbage collection in the next one
         self.controller.reset()
         self.last_stamp_ns = None
         response.success = True
@@ -187,9 +191,9 @@ class ControllerNode(Node):
 
 def run(node: ControllerNode) -> int:
     """Answer the states as they come: taken directly, not one executor pass each
-    (``runtime.StreamLoop``)."""
-    runtime.apply_scheduling(node, *node.scheduling)
-    return runtime.spin(node, [node.state_subscription])
+    (``StreamLoop``)."""
+    apply_scheduling(node, *node.scheduling)
+    return spin(node, [node.state_subscription])
 
 
 def main(args=None):

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from pneu_contract.resources import config_file
 from pneu_fuzzy_controller.fis import Fis, MembershipFunction, Rule, Variable
+from pneu_runtime.resources import config_file
 
 DEFAULT_FIS = 'fuzzy_pd.fis'
 # Chosen by bench/tune_gains.py on the default plant (bore-scaled friction and valve): every one

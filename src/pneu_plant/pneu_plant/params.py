@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pneu_contract.resources import config_file
+from pneu_runtime.resources import config_file
 
 INITIAL_STATES = ('vented', 'retracted')
 

@@ -21,11 +21,11 @@ Clock modes (parameter ``clock_mode``, fixed at start):
   come; publishes ``/clock``; as fast as the round trip allows and deterministic. A state left
   unanswered for ``LOCKSTEP_RESEND_TIMEOUT`` is published again.
 
-The loop (``run``): a ``runtime.StreamLoop`` takes the commands without an executor pass each,
+The loop (``run``): a ``StreamLoop`` takes the commands without an executor pass each,
 and waits for them until the next deadline; services, parameters and the 1 Hz /diagnostics run
 in an executor pass when they are due. ``realtime_priority`` > 0 runs every thread of the
 process under SCHED_FIFO at that priority and ``cpu`` pins it to a core, where the system
-permits (else one log line says why not; see ``runtime.apply_scheduling``).
+permits (else one log line says why not; see ``apply_scheduling``).
 
 /diagnostics, besides the contract's keys, reports the loop's quality over each period: states
 published and answered, answered before the next tick, the tick period error (p99, max: the wall
@@ -44,15 +44,20 @@ import dataclasses
 import time
 
 from lifecycle_msgs.msg import State as LifecycleStateMessage
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 
-from pneu_contract import contract, messages, runtime
+from pneu_contract import contract, messages
 from pneu_contract.contract import CommandGate
-from pneu_contract.runtime import Param
+from pneu_contract.parameters import valve_params, valve_range
 from pneu_plant.model import PARAMETER_SPECS, TICK, Plant, PlantParams, validate
+from pneu_runtime.loop import StreamLoop
+from pneu_runtime.params import Param, check_changes, declare, rejected
+from pneu_runtime.program import POLL_PERIOD, NodeProgram, settle_memory, stop_requested
+from pneu_runtime.scheduling import GcPauses, apply_scheduling, scheduling_params
 
 CLOCK_MODES = ('realtime', 'lockstep')
 MAX_CATCH_UP_TICKS = 200  # a stall longer than this (200 ms) is skipped, not replayed
@@ -61,7 +66,7 @@ MAX_CATCH_UP_TICKS = 200  # a stall longer than this (200 ms) is skipped, not re
 LOCKSTEP_RESEND_TIMEOUT = 0.05  # [s]
 TICK_NS = int(round(TICK * 1e9))
 # Realtime: the wait for commands ends this long before a deadline, and a plain sleep (precise:
-# runtime.init sets a 1 ns timer slack) covers the rest; waking from the wait set itself costs
+# init sets a 1 ns timer slack) covers the rest; waking from the wait set itself costs
 # about 100 us more than that (its set-up, the wake-up, the readiness checks).
 WAKE_EARLY = 150e-6  # [s]
 LATENCY_WINDOW = 60_000  # commands (one minute at 1 kHz)
@@ -93,14 +98,14 @@ def node_params() -> list[Param]:
         Param('watchdog_timeout', contract.DEFAULT_WATCHDOG_TIMEOUT,
               'Realtime: centre the valve when no valid command came for this long',
               0.002, 10.0, unit='s'),
-        *runtime.valve_params('Coil voltage of the emulated valve'),
+        *valve_params('Coil voltage of the emulated valve'),
         Param('autostart', True, 'Configure and activate at start (else wait for a lifecycle '
               'manager)', read_only=True),
-        *runtime.scheduling_params(),
+        *scheduling_params(),
     ]
 
 
-PROGRAM = runtime.NodeProgram(
+PROGRAM = NodeProgram(
     executable='pneu_plant plant', node_name='plant',
     summary=__doc__.split('\n\n')[0].replace('``', ''),
     params=node_params(),
@@ -115,12 +120,12 @@ class PlantNode(LifecycleNode):
     def __init__(self):
         super().__init__('plant')
         self.params_table = PROGRAM.params
-        values = runtime.declare(self, self.params_table)
+        values = declare(self, self.params_table)
         physics = {f.name: values[f.name] for f in dataclasses.fields(PlantParams)}
         self.model_params = PlantParams(**physics)  # ValueError: a start-up error
         self.clock_mode = values['clock_mode']
         self.scheduling = (values['realtime_priority'], values['cpu'])
-        self.valve = runtime.valve_range(values)
+        self.valve = valve_range(values)
         self.gate = CommandGate(self.valve, values['watchdog_timeout'])
         self.plant = None  # built by configure
         self.state = None
@@ -142,7 +147,7 @@ class PlantNode(LifecycleNode):
         self.period_answered = 0  # states (ticks) answered by a valid command
         self.period_in_time = 0  # ... whose answer came before the next tick
         self.period_errors_ns = []  # wall time between two realtime ticks - 1 ms
-        self.gc_pauses = runtime.GcPauses()
+        self.gc_pauses = GcPauses()
         self.last_tick_wall = None  # [s] monotonic, of the latest realtime tick
         self.last_answered_ns = -1
         self.period_start = time.monotonic()
@@ -185,7 +190,7 @@ class PlantNode(LifecycleNode):
         # A full garbage collection now, while the plant is held, not in the loop: what the
         # services and parameter changes between trials left would otherwise be scanned by an
         # automatic full pass in the middle of a trial (measured: 39 ms, 39 ticks late).
-        runtime.settle_memory()
+        settle_memory()
         self.gc_pauses.longest(reset=True)  # that collection stopped no tick
         self.active = True
         self.wall_start = None  # the wall clock restarts from here: a hold is not a stall
@@ -224,9 +229,9 @@ class PlantNode(LifecycleNode):
                     state_id, 'transitioning')
 
     # -- parameters ---------------------------------------------------------------------------
-    def parameters_callback(self, parameters) -> runtime.SetParametersResult:
+    def parameters_callback(self, parameters) -> SetParametersResult:
         """Validate a change as a whole; apply it at once or reject all of it with a reason."""
-        problems = runtime.check_changes(self.params_table, parameters)
+        problems = check_changes(self.params_table, parameters)
         values = dataclasses.asdict(self.model_params)
         watchdog_timeout = self.gate.watchdog_timeout
         for parameter in parameters:
@@ -237,12 +242,12 @@ class PlantNode(LifecycleNode):
         if not problems:
             problems = validate(values)
         if problems:
-            return runtime.rejected(problems)
+            return rejected(problems)
         self.model_params = PlantParams(**values)
         if self.plant is not None:
             self.plant = Plant(self.model_params)
         self.gate.set_watchdog_timeout(watchdog_timeout)
-        return runtime.rejected([])
+        return rejected([])
 
     # -- services -----------------------------------------------------------------------------
     def reset_callback(self, request, response):
@@ -332,7 +337,7 @@ class PlantNode(LifecycleNode):
     def realtime_step(self, now: float) -> float:
         """Run the ticks due at wall time ``now`` [s]; return the next deadline [s]."""
         if not self.active:
-            return now + runtime.POLL_PERIOD
+            return now + POLL_PERIOD
         if self.wall_start is None:  # start, or released after a hold: neither is a stall
             self.wall_start = now - self.tick_count * TICK
         due = int((now - self.wall_start) / TICK) - self.tick_count
@@ -427,18 +432,18 @@ class PlantNode(LifecycleNode):
                 f'{self.skipped_ticks} ticks skipped')
 
 
-def make_loop(node: PlantNode) -> runtime.StreamLoop:
+def make_loop(node: PlantNode) -> StreamLoop:
     """The plant's loop: the commands are taken directly, the rest in executor passes."""
-    return runtime.StreamLoop(node, [node.command_subscription])
+    return StreamLoop(node, [node.command_subscription])
 
 
 def run(node: PlantNode) -> int:
     """Spin the node; in realtime, tick on absolute deadlines between the callbacks."""
-    runtime.apply_scheduling(node, *node.scheduling)
+    apply_scheduling(node, *node.scheduling)
     loop = make_loop(node)
     try:
         deadline = time.monotonic()
-        while not runtime.stop_requested():
+        while not stop_requested():
             deadline = spin_once(node, loop, deadline)
     finally:
         loop.close()
@@ -446,8 +451,8 @@ def run(node: PlantNode) -> int:
     return 0
 
 
-def spin_once(node: PlantNode, loop: runtime.StreamLoop, deadline: float,
-              timeout: float = runtime.POLL_PERIOD) -> float:
+def spin_once(node: PlantNode, loop: StreamLoop, deadline: float,
+              timeout: float = POLL_PERIOD) -> float:
     """One pass of the loop: in realtime the ticks due once ``deadline`` (time.monotonic) [s]
     has come, else the commands and callbacks until then; in lockstep the commands and
     callbacks (and a state re-published if it waited too long). Waits at most ``timeout``

@@ -1,0 +1,491 @@
+"""``ros2 run pneu_contract check_driver``: checks that a running valve driver (the plant
+emulator, or the driver of a physical valve and its transducers) follows the driver contract
+(``pneu_contract.contract``), and prints a pass/fail table.
+
+The checker drives the valve itself, so the controller must not be running (the experiment may
+not either). It checks the topics, their types and QoS (what the driver offers against what
+the rig's subscribers ask), the state rate and jitter, monotonic stamps, the optional chamber
+pressures, /diagnostics, the response to a small opening and the return to centre, and the
+fail-safe: the valve is centred within ``watchdog_timeout`` + ``fail_safe_margin`` after the
+commands stop, and when they turn invalid (NaN). A lockstep driver (it publishes /clock, or
+re-publishes an unanswered state) is answered state by state; its fail-safe is that it does not
+advance without a valid answer. The judgements and their thresholds are in
+``pneu_contract.driver_checks``. Exit status: 0 if every check passed, 1 if any failed (the
+failed ones are named), 2 for bad parameters.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.qos import QoSCompatibility, qos_check_compatible
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure, JointState
+
+from pneu_contract import contract, messages
+from pneu_contract import driver_checks as checks
+from pneu_contract.driver_checks import Check
+from pneu_contract.parameters import valve_params, valve_range
+from pneu_runtime.loop import take_messages
+from pneu_runtime.params import Param, declare
+from pneu_runtime.program import NodeProgram, stop_requested
+from pneu_runtime.status import ExitStatus
+
+TYPES = {contract.STATE_TOPIC: 'sensor_msgs/msg/JointState',
+         contract.PRESSURE_TOPICS[0]: 'sensor_msgs/msg/FluidPressure',
+         contract.PRESSURE_TOPICS[1]: 'sensor_msgs/msg/FluidPressure',
+         contract.COMMAND_TOPIC: 'sensor_msgs/msg/JointState',
+         contract.DIAGNOSTICS_TOPIC: 'diagnostic_msgs/msg/DiagnosticArray'}
+POLL = 5e-4  # [s] between polls of the streams (each answers the newest state)
+LISTEN = 0.5  # [s] unanswered at first: tells lockstep from realtime
+SETTLE = 0.4  # [s] of centred valve before each drive (driver time)
+RESPONSE_DRIVE = 0.3  # [s] longest response probe
+DRIVE = 0.15  # [s] each fail-safe drive before its stop time
+WINDOW = 0.05  # [s] over which speeds are fitted (50 samples)
+LOCKSTEP_WAIT = 0.3  # [s] of wall time a lockstep driver must stay put without valid answers
+RETURN_TOLERANCE = 0.02  # of the stroke: how near the start each fail-safe drive begins
+RETURN_TIMEOUT = 3.0  # [s] of driver time to get there
+# A realtime fail-safe test is run again when inconclusive: on a loaded machine the checker's
+# own answers can come late (stale) and the driver's watchdog spoil a reference drive.
+FAIL_SAFE_ATTEMPTS = 3
+
+PARAMS = (
+    Param('probe_opening', 0.04, 'Valve opening of the small test command (fraction of full '
+          'opening); the fail-safe drives use at most this', 0.005, 0.5, unit='1'),
+    Param('watchdog_timeout', contract.DEFAULT_WATCHDOG_TIMEOUT,
+          "The driver's fail-safe timeout", 0.002, 10.0, unit='s'),
+    Param('fail_safe_margin', 0.1, 'Time after the watchdog timeout by which the valve must be '
+          'centred (the piston is then watched for a window of 50 ms)', 0.0, 5.0, unit='s'),
+    Param('rate_tolerance', checks.RATE_TOLERANCE, 'Allowed relative error of the state rate',
+          0.001, 1.0, unit='1'),
+    Param('stroke', 0.2, 'Stroke of the cylinder (the drives keep off its ends)', 1e-3, 5.0,
+          unit='m'),
+    Param('discovery_timeout', 10.0, 'How long to wait for the driver to appear', 0.1, 600.0,
+          unit='s'),
+    *valve_params("Coil voltage of the driver's valve"),
+)
+PROGRAM = NodeProgram(
+    executable='pneu_contract check_driver', node_name='check_driver',
+    summary='\n\n'.join(__doc__.split('\n\n')[:2]).replace('``', ''),
+    params=PARAMS, interrupted_status=ExitStatus.INTERRUPTED,
+    examples=('ros2 run pneu_contract check_driver',
+              'ros2 run pneu_contract check_driver --ros-args -p valve_min_voltage:=0.0 '
+              '-p valve_centre_voltage:=5.0 -p valve_max_voltage:=10.0',
+              'ros2 run pneu_contract check_driver --ros-args -r __ns:=/rig2'))
+
+
+class StreamStoppedError(RuntimeError):
+    """The driver stopped publishing states."""
+
+
+class DriverChecker(Node):
+    """Talks to the driver: reads its streams without an executor (``take_messages``:
+    a 1 kHz stream outpaces an executor's passes) and answers its states."""
+
+    def __init__(self):
+        super().__init__('check_driver')
+        values = declare(self, PARAMS)
+        self.valve = valve_range(values)
+        self.opening = values['probe_opening']
+        self.watchdog_timeout = values['watchdog_timeout']
+        self.margin = values['fail_safe_margin']
+        self.rate_tolerance = values['rate_tolerance']
+        self.stroke = values['stroke']
+        self.discovery_timeout = values['discovery_timeout']
+        self.stamps, self.positions, self.received = [], [], []
+        self.pressures = ({}, {})  # stamp [ns] -> pressure [Pa]
+        self.statuses = []  # (name, level, message, values) of /diagnostics
+        self.clock_messages = 0
+        self.malformed = []
+
+        def ignore(message):
+            pass  # the streams are taken in poll(), never by an executor
+
+        self.state_subscription = self.create_subscription(
+            JointState, contract.STATE_TOPIC, ignore, messages.SENSOR_QOS)
+        self.pressure_subscriptions = [
+            self.create_subscription(FluidPressure, topic, ignore, messages.SENSOR_QOS)
+            for topic in contract.PRESSURE_TOPICS]
+        self.diagnostics_subscription = self.create_subscription(
+            DiagnosticArray, contract.DIAGNOSTICS_TOPIC, ignore, messages.SENSOR_QOS)
+        self.clock_subscription = self.create_subscription(
+            Clock, contract.CLOCK_TOPIC, ignore, messages.SENSOR_QOS)
+        self.command_publisher = self.create_publisher(JointState, contract.COMMAND_TOPIC,
+                                                       messages.STREAM_QOS)
+
+    # -- talking to the driver ----------------------------------------------------------------
+    def poll(self, voltage: float | None) -> int:
+        """Take what the driver published; answer the newest state with ``voltage`` [V] (NaN:
+        an invalid command; None: no answer). Returns the number of states taken."""
+        if stop_requested():
+            raise KeyboardInterrupt
+        now = time.monotonic()
+        taken = take_messages(self.state_subscription)
+        newest = None
+        for message in taken:
+            try:
+                stamp, position, _, _ = messages.joint_state_values(message)
+            except ValueError as error:
+                self.malformed.append(str(error))
+                continue
+            self.stamps.append(stamp)
+            self.positions.append(position)
+            self.received.append(now)
+            newest = stamp
+        for chamber, subscription in zip(self.pressures, self.pressure_subscriptions,
+                                         strict=True):
+            for message in take_messages(subscription):
+                stamp, pressure = messages.pressure_value(message)
+                chamber[stamp] = pressure
+        for message in take_messages(self.diagnostics_subscription):
+            self.statuses += messages.diagnostics_values(message)
+        self.clock_messages += len(take_messages(self.clock_subscription))
+        if newest is not None and voltage is not None:
+            self.command_publisher.publish(messages.command_message(newest, voltage))
+        return len(taken)
+
+    def newest(self) -> int:
+        return self.stamps[-1]
+
+    def run_for(self, seconds: float, command) -> None:
+        """Poll for ``seconds`` of driver time (its stamps), answering each poll's newest state
+        with ``command(stamp_ns)`` [V] (or None). StreamStoppedError if no state comes for 2 s."""
+        start = self.newest()
+        last_state = time.monotonic()
+        while self.newest() < start + int(seconds * 1e9):
+            if self.poll(command(self.newest())):
+                last_state = time.monotonic()
+            elif time.monotonic() - last_state > 2.0:
+                raise StreamStoppedError('no state for 2 s')
+            time.sleep(POLL)
+
+    def run_wall(self, seconds: float, voltage: float | None) -> None:
+        """Poll for ``seconds`` of wall time, answering with ``voltage`` (or not at all)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.poll(voltage)
+            time.sleep(POLL)
+
+    def volts(self, opening: float) -> float:
+        return self.valve.voltage(opening)
+
+    def centred(self, stamp_ns):
+        return self.valve.centre
+
+    # -- the graph ----------------------------------------------------------------------------
+    def resolve(self, topic: str) -> str:
+        return self.resolve_topic_name(topic)
+
+    def others(self, infos) -> list:
+        return [i for i in infos if i.node_name != self.get_name()
+                or i.node_namespace != self.get_namespace()]
+
+    def publishers(self, topic):
+        return self.others(self.get_publishers_info_by_topic(self.resolve(topic)))
+
+    def subscribers(self, topic):
+        return self.others(self.get_subscriptions_info_by_topic(self.resolve(topic)))
+
+    def discover(self) -> bool:
+        """Wait until a driver publishes the state and takes commands."""
+        deadline = time.monotonic() + self.discovery_timeout
+        while time.monotonic() < deadline:
+            if self.publishers(contract.STATE_TOPIC) and self.subscribers(contract.COMMAND_TOPIC):
+                time.sleep(0.3)  # the rest of its endpoints
+                return True
+            self.poll(None)
+            time.sleep(0.05)
+        return False
+
+    def graph_checks(self) -> tuple[list[Check], set]:
+        """Topics present, their types and QoS, and nobody else commanding the valve; also the
+        names of the driver's nodes."""
+        found = {topic: self.publishers(topic) for topic in
+                 (contract.STATE_TOPIC, *contract.PRESSURE_TOPICS)}
+        commanded_by = self.subscribers(contract.COMMAND_TOPIC)
+        drivers = {_node(i) for i in found[contract.STATE_TOPIC]}
+        diagnostics = [i for i in self.publishers(contract.DIAGNOSTICS_TOPIC)
+                       if _node(i) in drivers]
+        present = [f'{t} ({", ".join(sorted({_node(i) for i in infos}))})'
+                   for t, infos in found.items() if infos]
+        missing = [t for t in (contract.STATE_TOPIC,) if not found[t]]
+        result = [Check('topics', not missing and bool(commanded_by) and len(drivers) == 1,
+                        'publishes ' + ', '.join(present) + f'; {contract.COMMAND_TOPIC} taken '
+                        f'by {", ".join(sorted({_node(i) for i in commanded_by})) or "nobody"}'
+                        + (f'; missing: {", ".join(missing)}' if missing else '')
+                        + ('' if len(drivers) <= 1 else
+                           f'; {len(drivers)} nodes publish the state: run one driver'))]
+        wrong = [f'{t} is {i.topic_type}, not {TYPES[t]}'
+                 for t, infos in [*found.items(), (contract.COMMAND_TOPIC, commanded_by),
+                                  (contract.DIAGNOSTICS_TOPIC, diagnostics)]
+                 for i in infos if i.topic_type != TYPES[t]]
+        result.append(Check('types', not wrong, '; '.join(wrong) or 'as the contract says'))
+        result.append(self.qos_check(found, commanded_by))
+        commanders = [_node(i) for i in self.publishers(contract.COMMAND_TOPIC)]
+        result.append(Check('no other commander', not commanders,
+                            f'{", ".join(commanders)} also publish(es) {contract.COMMAND_TOPIC}:'
+                            ' stop the controller (the checker drives the valve)'
+                            if commanders else f'only the checker publishes '
+                            f'{contract.COMMAND_TOPIC}'))
+        return result, drivers
+
+    def qos_check(self, found, commanded_by) -> Check:
+        """What the driver offers against what the rig's subscribers ask, and what its command
+        subscription asks against what a controller (reliable) or a best-effort commander
+        offers."""
+        problems, offered_words = [], []
+        for topic, infos in found.items():
+            if not infos:
+                continue
+            offered = [i.qos_profile for i in infos]
+            asking = {'any rig subscriber': messages.SENSOR_QOS,
+                      'recorder': messages.recording_qos(offered)}
+            if topic == contract.STATE_TOPIC:
+                asking['controller'] = messages.LATEST_QOS
+            for info in infos:
+                offered_words.append(f'{topic} {_policies(info.qos_profile)}')
+                for who, qos in asking.items():
+                    compatibility, reason = qos_check_compatible(info.qos_profile,
+                                                                 messages.as_reported(qos))
+                    if compatibility == QoSCompatibility.ERROR:
+                        problems.append(f'{topic} to the {who}: {reason}')
+        for info in commanded_by:
+            offered_words.append(f'{contract.COMMAND_TOPIC} asks {_policies(info.qos_profile)}')
+            for who, qos in (('controller', messages.STREAM_QOS),
+                             ('best-effort commander', messages.SENSOR_DATA_QOS)):
+                compatibility, reason = qos_check_compatible(messages.as_reported(qos),
+                                                             info.qos_profile)
+                if compatibility == QoSCompatibility.ERROR:
+                    problems.append(f'{contract.COMMAND_TOPIC} from a {who}: {reason}')
+        return Check('qos', not problems, '; '.join(problems) or '; '.join(offered_words))
+
+    # -- the checks ---------------------------------------------------------------------------
+    def check(self) -> list[Check]:
+        if not self.discover():
+            return [Check('topics', False, f'no node publishes {contract.STATE_TOPIC} and takes '
+                          f'{contract.COMMAND_TOPIC} within {self.discovery_timeout:g} s')]
+        result, drivers = self.graph_checks()
+        if result[0].passed is False:
+            return result
+        clock_published = any(_node(i) in drivers for i in self.publishers(contract.CLOCK_TOPIC))
+        listen_from = len(self.stamps)
+        self.run_wall(LISTEN, None)
+        if len(self.stamps) == listen_from:  # a lockstep driver that published before we came
+            self.run_wall(0.1, None)
+        if not self.stamps:
+            return [*result, Check('state rate', False, f'no state in {LISTEN:g} s')]
+        clock_published = clock_published or self.clock_messages > 0
+        mode = checks.clock_mode(self.stamps[listen_from:], clock_published)
+        result.append(Check('clock mode', None, mode + (' (/clock published)'
+                                                         if clock_published else '')))
+        try:
+            motion = self.motion_checks(mode)
+        except StreamStoppedError as error:
+            motion = [Check('states', False, f'the driver stopped publishing: {error}')]
+        return [*result, *self.stream_checks(mode), *motion]
+
+    def stream_checks(self, mode: str) -> list[Check]:
+        result = []
+        if mode == 'realtime':
+            result += [checks.state_rate(self.stamps, contract.NOMINAL_STATE_RATE,
+                                         self.rate_tolerance),
+                       checks.jitter(self.stamps, contract.NOMINAL_STATE_RATE),
+                       checks.clock_pace(self.stamps, self.received)]
+        else:
+            result += [Check(name, None, 'paced by the answers (lockstep)')
+                       for name in ('state rate', 'jitter', 'clock pace')]
+        result.append(checks.monotonic(self.stamps, repeats_allowed=mode == 'lockstep'))
+        if self.malformed:
+            result.append(Check('state content', False, f'{len(self.malformed)} states refused: '
+                                + self.malformed[0]))
+        for topic, chamber in zip(contract.PRESSURE_TOPICS, self.pressures, strict=True):
+            if not chamber:
+                result.append(Check(topic, None, 'absent (optional)'))
+                continue
+            shared = checks.shared_stamps(self.stamps, list(chamber))
+            result.append(Check(topic, shared >= 0.95,
+                                f'{len(chamber)} samples, {shared:.1%} stamped like a state '
+                                '(at least 95 %)'))
+        result.append(self.diagnostics_check())
+        return result
+
+    def diagnostics_check(self) -> Check:
+        if not self.statuses:
+            return Check('diagnostics', False, f'nothing on {contract.DIAGNOSTICS_TOPIC}')
+        name, level, _, values = self.statuses[-1]
+        missing = [k for k in contract.DIAGNOSTIC_KEYS if k not in values]
+        return Check('diagnostics', not missing,
+                     f'{len(self.statuses)} statuses, last {name!r} ({level})'
+                     + (f'; missing keys: {", ".join(missing)}' if missing else
+                        ', with the contract keys'))
+
+    def pressure_difference(self) -> np.ndarray:
+        """P1 - P2 [Pa] at each state (NaN where a pressure is missing)."""
+        first, second = self.pressures
+        return np.array([first.get(s, math.nan) - second.get(s, math.nan) for s in self.stamps])
+
+    def direction(self) -> int:
+        """Toward the larger room: +1 (chamber 1 to supply, x grows) or -1."""
+        return 1 if self.position() < self.stroke / 2.0 else -1
+
+    def motion_checks(self, mode: str) -> list[Check]:
+        result = []
+        self.run_for(SETTLE, self.centred)
+        direction = self.direction()
+        opening = direction * self.opening
+        start = self.newest()
+        start_x = self.position()
+
+        def probe(stamp_ns):
+            return self.volts(opening)
+
+        end = start + int(RESPONSE_DRIVE * 1e9)
+        while self.newest() < end and abs(self.positions[-1] - start_x) < 0.1 * self.stroke:
+            self.run_for(0.01, probe)
+        stop = self.newest()
+        window = int(WINDOW * 1e9)
+        dp = self.pressure_difference()
+        travel = checks.mean_over(self.stamps, self.positions, stop - window // 2, stop + 1) \
+            - checks.mean_over(self.stamps, self.positions, start - window, start + 1)
+        pressed = checks.mean_over(self.stamps, dp, stop - window // 2, stop + 1) \
+            - checks.mean_over(self.stamps, dp, start - window, start + 1)
+        result.append(checks.response(direction, travel, pressed, opening))
+        driven = checks.rate_of_change(self.stamps, self.positions, stop - window, stop + 1)
+        self.run_for(2 * SETTLE, self.centred)
+        settled = checks.rate_of_change(self.stamps, self.positions, self.newest() - window,
+                                        self.newest() + 1)
+        result.append(checks.back_to_centre(driven, settled))
+        if mode == 'lockstep':
+            return result + [self.lockstep_fail_safe('fail-safe: silence', None),
+                             self.lockstep_fail_safe('fail-safe: NaN stream', math.nan)]
+        attempt = 1
+        fail_safe = self.realtime_fail_safe(abs(driven))
+        while (attempt < FAIL_SAFE_ATTEMPTS
+               and any(c.detail.startswith('inconclusive') for c in fail_safe)):
+            attempt += 1
+            fail_safe = self.realtime_fail_safe(abs(driven))
+        if attempt > 1:
+            fail_safe = [Check(c.name, c.passed, f'{c.detail} (attempt {attempt})')
+                         for c in fail_safe]
+        return result + fail_safe
+
+    def lockstep_fail_safe(self, name: str, voltage: float | None) -> Check:
+        self.run_for(0.05, self.centred)
+        self.run_wall(0.1, voltage)  # the answer in flight may still tick once
+        stop = self.newest()
+        count = len(self.stamps)
+        self.run_wall(LOCKSTEP_WAIT, voltage)
+        check = checks.lockstep_fail_safe(name, self.stamps[count:], stop)
+        self.run_wall(0.2, self.valve.centre)  # answer the re-published state: it goes on
+        return check
+
+    def position(self) -> float:
+        """The piston's position [m]: the mean of the last 20 samples (noise)."""
+        return float(np.nanmean(self.positions[-20:]))
+
+    def return_to(self, target: float) -> None:
+        """Drive the piston back near ``target`` [m] (a proportional move at most the probe
+        opening), then settle with the valve centred."""
+        end = self.newest() + int(RETURN_TIMEOUT * 1e9)
+        full_opening_error = 0.05 * self.stroke  # [m]: saturate beyond 5 % of the stroke
+
+        def move(stamp_ns):
+            error = target - self.positions[-1]
+            return self.volts(max(-1.0, min(1.0, error / full_opening_error)) * self.opening)
+
+        while (abs(self.position() - target) > RETURN_TOLERANCE * self.stroke
+               and self.newest() < end):
+            self.run_for(0.02, move)
+        self.run_for(SETTLE, self.centred)
+
+    def realtime_fail_safe(self, response_speed: float) -> list[Check]:
+        """Four drives with the same opening from the same start (see ``driver_checks``): held,
+        centred, silence, NaN stream."""
+        after = self.watchdog_timeout + self.margin
+        span = DRIVE + after + WINDOW
+        target = 0.4 * (self.stroke / 2.0) / span  # [m/s]: 40 % of the room
+        opening = self.opening
+        if response_speed > target:
+            opening = max(self.opening * target / response_speed, self.opening / 8.0)
+        self.run_for(SETTLE, self.centred)
+        home = self.position()
+        direction = self.direction()
+        volts = self.volts(direction * opening)
+        drives = {}
+        for variant in ('held', 'centred', 'silence', 'nan'):
+            self.return_to(home)
+            self.run_for(DRIVE, lambda stamp_ns, v=volts: v)
+            stop = self.newest()
+            commands = {
+                'held': lambda stamp_ns, v=volts: v,
+                'centred': lambda stamp_ns, v=volts, s=stop: (
+                    v if stamp_ns < s + int(self.watchdog_timeout * 1e9) else self.valve.centre),
+                'silence': lambda stamp_ns: None,
+                'nan': lambda stamp_ns: math.nan}
+            self.run_for(span - DRIVE, commands[variant])
+            drives[variant] = (direction, stop)
+        self.return_to(home)
+        return self.judge_drives(drives, opening)
+
+    def judge_drives(self, drives: dict, opening: float) -> list[Check]:
+        window = int(WINDOW * 1e9)
+        after = int((self.watchdog_timeout + self.margin) * 1e9)
+        dp = self.pressure_difference()
+
+        def drive(variant, values):
+            direction, stop = drives[variant]
+            return checks.drive_rates(self.stamps, values, direction, stop, after, window)
+
+        names = ('fail-safe: silence', 'fail-safe: NaN stream')
+        if abs(drive('held', self.positions).before) >= checks.MIN_SPEED:
+            values, signal = self.positions, 'piston speed'
+        elif abs(drive('held', dp).before) >= checks.MIN_PRESSURE_RATE:
+            values, signal = dp, 'P1 - P2 rate'
+        else:
+            return [Check(name, False, f'inconclusive: a {opening:.1%} opening moved neither '
+                          'the piston nor the pressures') for name in names]
+        result = []
+        _, stop = drives['held']
+        x = np.array(checks.window(self.stamps, self.positions, stop, stop + after + window)[1])
+        if x.size and (x.min() <= 0.005 * self.stroke or x.max() >= 0.995 * self.stroke):
+            return [Check(name, False, 'inconclusive: the held drive reached an end stop; '
+                          'lower probe_opening') for name in names]
+        references = (drive('held', values), drive('centred', values))
+        note = f' at {opening:.1%} opening'
+        for name, variant in zip(names, ('silence', 'nan'), strict=True):
+            check = checks.fail_safe(name, drive(variant, values), *references, signal)
+            result.append(Check(check.name, check.passed, check.detail + note))
+        return result
+
+
+def _node(info) -> str:
+    namespace = info.node_namespace.rstrip('/')
+    return f'{namespace}/{info.node_name}' if namespace else info.node_name
+
+
+def _policies(qos) -> str:
+    return f'{qos.reliability.name.lower().replace("_", " ")}/{qos.durability.name.lower()}'
+
+
+def run(checker: DriverChecker) -> int:
+    result = checker.check()
+    print(checks.report(result))
+    failed = checks.failures(result)
+    if failed:
+        print(f'check_driver: FAILED: {", ".join(failed)}', file=sys.stderr)
+        return 1
+    print('check_driver: the driver follows the contract')
+    return 0
+
+
+def main(args=None):
+    return PROGRAM.main(DriverChecker, args, run)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

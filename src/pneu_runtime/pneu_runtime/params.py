@@ -1,0 +1,302 @@
+"""Node parameters described once, as a table of ``Param``: the node declares them from it,
+``--help`` prints it, and the command line and params files are checked against it before any
+node starts (unknown names with the closest known one, types, ranges; exit status 2)."""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import InvalidParameterValueException, ParameterException
+
+
+class StartupError(ValueError):
+    """A node cannot start: the message names the parameter, the value and what is allowed, or
+    the file."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One ROS parameter of a node: its default, meaning (with unit) and allowed values.
+
+    ``low``/``high`` bound a number (inclusive); ``choices`` lists the allowed strings;
+    ``read_only`` parameters are fixed once the node runs.
+    """
+
+    name: str
+    default: object
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = False
+    unit: str = ''
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The ROS ParameterDescriptor (description with unit, range, read-only)."""
+        description = self.description + (f' [{self.unit}]' if self.unit else '')
+        if self.choices:
+            description += f'; one of {list(self.choices)}'
+        descriptor = ParameterDescriptor(description=description, read_only=self.read_only)
+        if self.low is not None and type(self.default) is int:
+            descriptor.integer_range = [IntegerRange(from_value=int(self.low),
+                                                     to_value=int(self.high))]
+        elif self.low is not None:
+            descriptor.floating_point_range = [FloatingPointRange(from_value=float(self.low),
+                                                                  to_value=float(self.high))]
+        return descriptor
+
+    def problem(self, value) -> str | None:
+        """Why ``value`` is not allowed for this parameter (None if it is)."""
+        expected = type(self.default)
+        if expected is bool:
+            if not isinstance(value, bool):
+                return f'{self.name} = {value!r} must be true or false'
+            return None
+        if expected is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                return f'{self.name} = {value!r} must be a whole number'
+        elif expected is float:
+            if isinstance(value, int) and not isinstance(value, bool):
+                return (f'{self.name} = {value!r} must be a floating-point number (ROS types '
+                        f'parameters: write {value}.0)')
+            if not isinstance(value, float):
+                return f'{self.name} = {value!r} must be a number'
+            if not math.isfinite(value):
+                return f'{self.name} = {value!r} is not finite; allowed: {self.allowed()}'
+        elif expected is str:
+            if not isinstance(value, str):
+                return f'{self.name} = {value!r} must be a string'
+            if self.choices and value not in self.choices:
+                return f'{self.name} = {value!r} must be one of {list(self.choices)}'
+        if self.low is not None and not self.low <= value <= self.high:
+            return (f'{self.name} = {value!r}{self._unit()} is outside the allowed range '
+                    f'{self.allowed()}')
+        return None
+
+    def _unit(self) -> str:
+        return f' {self.unit}' if self.unit and self.unit != '1' else ''
+
+    def allowed(self) -> str:
+        """The allowed values in words: a range with its unit, the choices, or the type."""
+        if self.low is not None:
+            return f'[{self.low:g}, {self.high:g}]{self._unit()}'
+        if self.choices:
+            return f'one of {list(self.choices)}'
+        return type(self.default).__name__
+
+    def help_line(self) -> str:
+        flags = ', read-only' if self.read_only else ''
+        unit = f' [{self.unit}]' if self.unit else ''
+        return (f'  {self.name} (default {_yaml_value(self.default)}; {self.allowed()}{flags})\n'
+                f'      {self.description}{unit}')
+
+
+def _yaml_value(value) -> str:
+    if isinstance(value, str):
+        return repr(value) if value else "''"
+    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()
+
+
+def declare(node, params: Sequence[Param]) -> dict:
+    """Declare ``params`` on ``node``; return name -> value (overrides applied).
+
+    An override rclpy refuses (``check_startup`` catches them first, but not under a name it
+    could not foresee) becomes a StartupError naming the parameter and the allowed values.
+    """
+    values = {}
+    for param in params:
+        try:
+            values[param.name] = node.declare_parameter(param.name, param.default,
+                                                        param.descriptor()).value
+        except InvalidParameterValueException as error:
+            raise StartupError(f'{param.name}: {_one_line(error.args[0])}; allowed: '
+                               f'{param.allowed()}') from None
+        except ParameterException as error:
+            raise StartupError(f'{param.name}: {_one_line(error.args[0])}') from None
+    return values
+
+
+def check_changes(params: Sequence[Param], parameters) -> list[str]:
+    """The problems of a runtime parameter change against the table (type, range, choices,
+    read-only); the node's on-set callback adds its cross-parameter rules."""
+    table = {p.name: p for p in params}
+    problems = []
+    for parameter in parameters:
+        param = table.get(parameter.name)
+        if param is None:
+            continue
+        if param.read_only:
+            problems.append(f'{param.name} is fixed at start (restart the node to change it)')
+            continue
+        problem = param.problem(parameter.value)
+        if problem:
+            problems.append(problem)
+    return problems
+
+
+def rejected(problems: list[str]) -> SetParametersResult:
+    """The on-set callback's answer for a list of problems (empty: accepted)."""
+    if problems:
+        return SetParametersResult(successful=False, reason='; '.join(problems))
+    return SetParametersResult(successful=True)
+
+
+# Parameters rclpy declares on every node (not in a node's table, but allowed on its command line).
+BUILTIN_PARAMS = (
+    Param('use_sim_time', False, 'Use /clock for the node clock (declared by rclpy)'),
+    Param('start_type_description_service', True,
+          'Offer the type description service (declared by rclpy)', read_only=True),
+)
+
+
+BUILTIN_PREFIXES = ('qos_overrides.',)
+
+
+class RclLoader(yaml.SafeLoader):
+    """YAML as rcl types parameter values: a plain scalar that C's strtod reads whole is a
+    double too (``1e-2``, ``nan``, ``inf``; YAML 1.1 alone makes these strings)."""
+
+
+RclLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)[eE][-+]?[0-9]+|nan|inf|infinity)$',
+               re.IGNORECASE),
+    list('-+.0123456789nNiI'))
+
+
+def parameter_value(text: str):
+    """A ``-p NAME:=VALUE`` value as rcl types it (a string if it is not valid YAML)."""
+    if not text:
+        return ''
+    try:
+        return yaml.load(text, Loader=RclLoader)
+    except yaml.YAMLError:
+        return text
+
+
+def ros_arguments(argv: Sequence[str]) -> tuple[dict, list[Path], str | None, str | None]:
+    """The ``-p NAME:=VALUE`` overrides, ``--params-file`` paths, ``-r __node:=NAME`` and
+    ``-r __ns:=NAMESPACE`` of a command line (the parts after ``--ros-args``); values are typed
+    as rcl types them. An override ``-p NODE:NAME:=VALUE`` keeps its ``NODE:`` prefix."""
+    overrides, files, node_name, namespace = {}, [], None, None
+    inside = False
+    items = list(argv)
+    index = 0
+    while index < len(items):
+        item = items[index]
+        if item == '--ros-args':
+            inside = True
+        elif item == '--':
+            inside = False
+        elif inside and item in ('-p', '--param') and index + 1 < len(items):
+            index += 1
+            name, separator, text = items[index].partition(':=')
+            if not separator:
+                raise StartupError(f'-p {items[index]!r}: expected NAME:=VALUE')
+            overrides[name] = parameter_value(text)
+        elif inside and item == '--params-file' and index + 1 < len(items):
+            index += 1
+            files.append(Path(items[index]))
+        elif inside and item in ('-r', '--remap') and index + 1 < len(items):
+            index += 1
+            source, _, target = items[index].partition(':=')
+            if source.rpartition(':')[2] == '__node':
+                node_name = target
+            elif source.rpartition(':')[2] == '__ns':
+                namespace = target
+        index += 1
+    return overrides, files, node_name, namespace
+
+
+def section_matches(section: str, node_name: str, namespace: str = '/') -> bool:
+    """Whether a params file section names the node ``namespace/node_name``, with rcl's
+    wildcards: ``*`` for one name token or part of one, ``**`` for any number of tokens."""
+    fully_qualified = '/'.join(('', *namespace.strip('/').split('/'), node_name)).replace('//', '/')
+    pattern = ''
+    for token in ('/' + section.lstrip('/')).split('/')[1:]:
+        if token == '**':
+            pattern += '(?:/[^/]+)*'
+        else:
+            pattern += '/' + re.escape(token).replace(r'\*', '[^/]*')
+    return re.fullmatch(pattern, fully_qualified) is not None
+
+
+def params_file_values(path: Path, node_name: str, namespace: str = '/') -> dict:
+    """The parameters a ROS 2 params file sets for the node ``namespace/node_name`` (the
+    sections that match it, wildcards as rcl reads them); StartupError naming the file if it
+    cannot be used."""
+    if not path.is_file():
+        raise StartupError(f'--params-file {path}: no such file')
+    try:
+        document = yaml.load(path.read_text(), Loader=RclLoader)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+        raise StartupError(f'--params-file {path}: not a readable YAML file '
+                           f'({_one_line(error)})') from None
+    if not isinstance(document, dict):
+        raise StartupError(f'--params-file {path}: expected node sections with ros__parameters')
+    values = {}
+    for section, content in document.items():
+        name = str(section)
+        if not section_matches(name, node_name, namespace):
+            continue
+        if not isinstance(content, dict) or not isinstance(content.get('ros__parameters'), dict):
+            raise StartupError(f'--params-file {path}: section {name!r} has no ros__parameters '
+                               'mapping')
+        values.update(_flatten(content['ros__parameters']))
+    return values
+
+
+def _flatten(mapping: dict, prefix: str = '') -> dict:
+    """Nested parameter namespaces as rcl names them (``a: {b: 1}`` -> ``a.b``)."""
+    flat = {}
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f'{prefix}{key}.'))
+        else:
+            flat[f'{prefix}{key}'] = value
+    return flat
+
+
+def check_startup(params: Sequence[Param], node_name: str, argv: Sequence[str]) -> None:
+    """Reject, before any node starts, unknown names (with the closest known one), values of
+    the wrong type or outside their range, and params files that do not exist or do not
+    parse."""
+    table = {p.name: p for p in (*BUILTIN_PARAMS, *params)}
+    overrides, files, remapped, namespace = ros_arguments(argv)
+    node_name = remapped or node_name
+    given = []
+    for path in files:
+        given += [(name, value, f'{path}: ') for name, value in
+                  params_file_values(path, node_name, namespace or '/').items()]
+    for name, value in overrides.items():
+        target, _, name = name.rpartition(':')
+        if not target or target == node_name:
+            given.append((name, value, '-p '))
+    for name, value, where in given:
+        if name.startswith(BUILTIN_PREFIXES):
+            continue
+        if name not in table:
+            close = difflib.get_close_matches(name, list(table), n=1)
+            hint = f'; did you mean {close[0]!r}?' if close else ''
+            raise StartupError(f'{where}{name!r} is not a parameter of {node_name}{hint} '
+                               f'(see --help)')
+        problem = table[name].problem(value)
+        if problem:
+            raise StartupError(where + problem)
+
+
+def _one_line(error: Exception) -> str:
+    return ' '.join(str(error).split())
+
