@@ -10,7 +10,7 @@ BUILD_STAMP := $(WS)/install/.build-stamp
 SOURCES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null)
 IN_ENV := source tools/env.sh &&
 
-.PHONY: setup run test test-fast lint bench lock clean image colcon-test
+.PHONY: setup build-locked run test test-fast lint bench lock clean image colcon-test
 
 setup: $(BUILD_STAMP)
 
@@ -21,13 +21,18 @@ $(VENV_STAMP): requirements.lock
 	@touch $@
 
 $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
+	@# One build at a time (two shells, or make test while make run builds, would write the same
+	@# build/ and install/ folders at once).
+	flock $(WS)/.build.lock $(MAKE) --no-print-directory build-locked
+
+build-locked:
 	cd $(WS) && ../$(VENV)/bin/colcon build --event-handlers console_direct- parallel_status- console_start_end-
 	@# numba's cache knows a function's own file only: the batch loop compiled with an older
 	@# kernel.py would be loaded again. So any source change compiles everything once, here,
 	@# and the nodes start without compiling.
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete
 	$(IN_ENV) python tools/warm_numba.py
-	@touch $@
+	@touch $(BUILD_STAMP)
 
 run: setup
 	$(IN_ENV) python tools/launch_graph.py --results results
