@@ -53,6 +53,9 @@ COMMAND_TOPIC = 'valve/command'
 SETPOINT_TOPIC = 'setpoint'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
+# Emulator, lockstep: the recorder's acknowledgement (builtin_interfaces/Time): it holds every
+# sample of every stream up to this stamp; the plant runs at most its record_window ahead.
+RECORDED_TOPIC = 'recorder/recorded'
 JOINT_NAME = 'piston'
 VALVE_NAME = 'valve'
 FRAME_ID = 'cylinder'
@@ -74,6 +77,10 @@ DIAG_LATENCY_P99 = 'latency p99 [ms]'  # driver time at receipt - answered stamp
 DIAG_VALID = 'valid commands'
 DIAG_CLAMPED = 'clamped commands'
 DIAG_INVALID = 'invalid commands'
+# The emulator's recorder window (lockstep): ticks held for the recorder, and the times the plant
+# went on without it (the recorder stopped acknowledging for record_timeout).
+DIAG_RECORD_HOLDS = 'recorder holds'
+DIAG_RECORD_TIMEOUTS = 'recorder timeouts'
 DIAGNOSTIC_KEYS = (DIAG_RATE, DIAG_WATCHDOG, DIAG_TRIPS, DIAG_VALID, DIAG_CLAMPED, DIAG_INVALID)
 
 

@@ -18,6 +18,11 @@ QoS:
   them 99.75 % of the states were answered, tick period error p99 0.8 ms, loop latency p99
   1.8 ms; best effort: 100 %, 0.24 ms, 0.91 ms. A sample lost on the way (none seen on this
   machine) leaves the trial's record incomplete, and the experiment runs the trial again.
+* lockstep on the emulator: the recorder subscribes reliably (``recording_qos(...,
+  reliable=True)``) and acknowledges what it holds on ``RECORDED_TOPIC`` (reliable, keep last 1:
+  only the newest acknowledgement matters); the plant runs at most its ``record_window`` ahead,
+  which the publishers' 1000-deep history covers, so a lockstep record loses nothing, however
+  loaded the machine (the plant waits instead).
 * the setpoint is reliable and transient-local with depth 1, so a controller started later still
   gets it.
 """
@@ -26,6 +31,7 @@ from __future__ import annotations
 
 import math
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.duration import Infinite
 from rclpy.qos import (
@@ -47,6 +53,7 @@ from pneu_contract.contract import (  # noqa: F401 (re-exported: the nodes' one 
     FRAME_ID,
     JOINT_NAME,
     PRESSURE_TOPICS,
+    RECORDED_TOPIC,
     SETPOINT_TOPIC,
     STATE_TOPIC,
     VALVE_NAME,
@@ -64,22 +71,26 @@ LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 SETPOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RECORDED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
 # What a ROS-conventional driver offers for its sensor streams (best effort, depth 5).
 SENSOR_DATA_QOS = qos_profile_sensor_data
 RECORDER_DEPTH = 10_000  # 10 s of a 1 kHz stream: a recorder starved of CPU catches up
 
 
-def recording_qos(offered) -> QoSProfile:
+def recording_qos(offered, reliable: bool = False) -> QoSProfile:
     """A recorder's subscription QoS for a topic whose publishers offer ``offered`` (a list of
-    QoSProfile): best effort (it matches every publisher and costs the publishers no
-    acknowledgements: see the module docstring), keep last ``RECORDER_DEPTH``; transient local
-    only if every publisher is."""
+    QoSProfile): keep last ``RECORDER_DEPTH``; transient local only if every publisher is. Best
+    effort (it matches every publisher and costs the publishers no acknowledgements: see the
+    module docstring), unless ``reliable`` (lockstep, where every publisher is the emulator's
+    reliable one and the recorder window bounds what is in flight)."""
     offered = list(offered)
     latched = bool(offered) and all(
         q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=RECORDER_DEPTH,
-        reliability=ReliabilityPolicy.BEST_EFFORT,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
@@ -174,6 +185,12 @@ def command_values(message: JointState):
 def setpoint_message(position: float) -> Float64:
     """A setpoint [m]."""
     return Float64(data=float(position))
+
+
+def time_message(stamp_ns: int) -> Time:
+    """builtin_interfaces/Time of ``stamp_ns`` (the recorder's acknowledgement)."""
+    seconds, nanoseconds = divmod(int(stamp_ns), 1_000_000_000)
+    return Time(sec=seconds, nanosec=nanoseconds)
 
 
 def clock_message(stamp_ns: int) -> Clock:

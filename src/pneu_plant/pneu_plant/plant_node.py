@@ -19,7 +19,9 @@ Clock modes (parameter ``clock_mode``, fixed at start):
   tick gets the valve the watchdog gave at its own deadline).
 * ``lockstep``: a tick runs only when a valid command answering the last published state has
   come; publishes ``/clock``; as fast as the round trip allows and deterministic. A state left
-  unanswered for ``LOCKSTEP_RESEND_TIMEOUT`` is published again.
+  unanswered for ``LOCKSTEP_RESEND_TIMEOUT`` is published again. A recorder that acknowledges
+  what it holds (``recorder/recorded``) keeps the plant at most ``record_window`` ahead of it
+  (``RecorderWindow``): a lockstep record loses nothing, whatever the load.
 
 The loop (``run``): a ``StreamLoop`` takes the commands without an executor pass each,
 and waits for them until the next deadline; services, parameters and the 1 Hz /diagnostics run
@@ -43,6 +45,7 @@ import collections
 import dataclasses
 import time
 
+from builtin_interfaces.msg import Time
 from lifecycle_msgs.msg import State as LifecycleStateMessage
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -54,6 +57,7 @@ from pneu_contract import contract, messages
 from pneu_contract.contract import CommandGate
 from pneu_contract.parameters import valve_params, valve_range
 from pneu_plant.model import PARAMETER_SPECS, TICK, Plant, PlantParams, validate
+from pneu_plant.recorder_window import RecorderWindow
 from pneu_runtime.loop import StreamLoop
 from pneu_runtime.params import Param, check_changes, declare, rejected
 from pneu_runtime.program import POLL_PERIOD, NodeProgram, settle_memory, stop_requested
@@ -98,6 +102,10 @@ def node_params() -> list[Param]:
         Param('watchdog_timeout', contract.DEFAULT_WATCHDOG_TIMEOUT,
               'Realtime: centre the valve when no valid command came for this long',
               0.002, 10.0, unit='s'),
+        Param('record_window', 0.1, 'Lockstep: run at most this far ahead of what the recorder '
+              'acknowledged (recorder/recorded)', 0.002, 10.0, unit='s', read_only=True),
+        Param('record_timeout', 1.0, 'Lockstep: a recorder that acknowledged nothing new for '
+              'this long is no longer waited for', 0.01, 600.0, unit='s', read_only=True),
         *valve_params('Coil voltage of the emulated valve'),
         Param('autostart', True, 'Configure and activate at start (else wait for a lifecycle '
               'manager)', read_only=True),
@@ -127,6 +135,10 @@ class PlantNode(LifecycleNode):
         self.scheduling = (values['realtime_priority'], values['cpu'])
         self.valve = valve_range(values)
         self.gate = CommandGate(self.valve, values['watchdog_timeout'])
+        self.window = RecorderWindow(int(round(values['record_window'] * 1e9)),
+                                     values['record_timeout'])
+        self.held_for_recorder = False  # lockstep: answered, the tick waits for the recorder
+        self.recorder_checked = 0.0  # [s] monotonic, when the recorder's presence was checked
         self.plant = None  # built by configure
         self.state = None
         self.tick_count = 0  # plant time = tick_count * 1 ms, never reset
@@ -166,6 +178,8 @@ class PlantNode(LifecycleNode):
             messages.DiagnosticArray, messages.DIAGNOSTICS_TOPIC, 10)
         self.command_subscription = self.create_subscription(
             JointState, messages.COMMAND_TOPIC, self.command_callback, messages.SENSOR_QOS)
+        self.recorded_subscription = self.create_subscription(
+            Time, messages.RECORDED_TOPIC, self.recorded_callback, messages.RECORDED_QOS)
         self.create_service(Trigger, '~/reset', self.reset_callback)
         self.create_timer(contract.DIAGNOSTICS_PERIOD, self.diagnostics_callback)
         if values['autostart']:
@@ -201,6 +215,7 @@ class PlantNode(LifecycleNode):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = False
+        self.held_for_recorder = False
         self.centre_valve()  # a held driver centres the valve
         return TransitionCallbackReturn.SUCCESS
 
@@ -257,6 +272,7 @@ class PlantNode(LifecycleNode):
             return response
         self.state = self.plant.initial_state()
         self.centre_valve()
+        self.held_for_recorder = False
         self.latencies_ns.clear()
         self.new_stamp()
         response.success = True
@@ -297,8 +313,35 @@ class PlantNode(LifecycleNode):
         if answered_ns == now_ns and not self.answered and self.active:
             self.answered = True
             self.voltage = self.gate.held
-            self.advance(self.voltage)
-            self.publish_state()
+            self.held_for_recorder = True
+            self.tick_when_recorded()
+
+    # -- the recorder window (lockstep) -------------------------------------------------------
+    def recorded_callback(self, message: Time):
+        self.window.acknowledged(messages.stamp_to_ns(message))
+        self.tick_when_recorded()
+
+    def tick_when_recorded(self):
+        """Lockstep: run the answered tick once the recorder window lets it."""
+        if not self.held_for_recorder:
+            return
+        now = time.monotonic()
+        allowed = self.window.allows((self.tick_count + 1) * TICK_NS, now)
+        if not allowed and now - self.recorder_checked > 0.1:
+            self.recorder_checked = now  # a recorder that left the graph is not waited for
+            if self.recorded_subscription.get_publisher_count() == 0:
+                self.window.recorder_gone()
+                allowed = True
+        if not allowed:
+            return
+        timeouts = self.window.timeouts
+        self.held_for_recorder = False
+        self.advance(self.voltage)
+        self.publish_state()
+        if self.window.timeouts > timeouts:
+            self.get_logger().warn(
+                f'the recorder acknowledged nothing for {self.window.timeout:g} s (last: t = '
+                f'{self.window.acked_ns * 1e-9:.3f} s): going on without it')
 
     def log_verdict(self, verdict: str, voltage: float, answered_ns: int):
         """One warning per burst of refused or clamped commands (and at most one a second)."""
@@ -405,6 +448,8 @@ class PlantNode(LifecycleNode):
             values[DIAG_PERIOD_ERROR_MAX] = errors[-1] / 1e6
         if self.clock_mode == 'lockstep':
             values['re-published states'] = self.resends
+            values[contract.DIAG_RECORD_HOLDS] = self.window.holds
+            values[contract.DIAG_RECORD_TIMEOUTS] = self.window.timeouts
         if not end_period:  # the period's counts so far: the next status counts them again
             values[DIAG_INTERIM] = 'yes'
         if summary in ('running', 'inactive'):
@@ -421,7 +466,8 @@ class PlantNode(LifecycleNode):
     def latency_summary(self) -> str:
         if self.clock_mode == 'lockstep':
             return (f'lockstep: {self.tick_count} ticks, {self.resends} unanswered states '
-                    're-published')
+                    f're-published, held {self.window.holds} times for the recorder, '
+                    f'{self.window.timeouts} times gone on without it')
         if not self.latencies_ns:
             return 'realtime: no commands answered'
         ordered = sorted(self.latencies_ns)
@@ -434,7 +480,7 @@ class PlantNode(LifecycleNode):
 
 def make_loop(node: PlantNode) -> StreamLoop:
     """The plant's loop: the commands are taken directly, the rest in executor passes."""
-    return StreamLoop(node, [node.command_subscription])
+    return StreamLoop(node, [node.command_subscription, node.recorded_subscription])
 
 
 def run(node: PlantNode) -> int:
@@ -459,6 +505,7 @@ def spin_once(node: PlantNode, loop: StreamLoop, deadline: float,
     [s]; returns the next deadline."""
     if node.clock_mode == 'lockstep':
         loop.spin_once(min(timeout, LOCKSTEP_RESEND_TIMEOUT / 5))
+        node.tick_when_recorded()
         node.resend_unanswered()
         return deadline
     now = time.monotonic()
