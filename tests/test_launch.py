@@ -1,45 +1,46 @@
-"""src/pneu_bringup/launch/rig.launch.xml, read with xml.etree (ros2 launch is not on PyPI, so
-the host cannot run it): every node is a declared executable, every parameter one the node has
-with a value it accepts, every file it names exists and is installed, every $(var) is an <arg>;
-and docker/compose.yaml starts the same nodes with the same parameters."""
+"""src/pneu_bringup/launch/rig.launch.xml, read by pneu_bringup.graph (ros2 launch is not on
+PyPI, so the host cannot run it): every node is a declared executable, every parameter one the
+node has with a value it accepts, every file it names exists and is installed, every $(var) is an
+<arg>, the trial duration is the one of pneu_analysis.design; docker/compose.yaml (which cannot
+read the launch file) starts the same nodes with the same parameters; and tools/launch_graph.py
+starts what the launch file defines (tests/test_launch_graph.py)."""
 
 import re
-import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 import pytest
 import yaml
 from test_packaging import DOCKER, DOCKERFILE, SRC, console_scripts, installed_files
 
+from pneu_analysis.design import DEFAULT_DURATION
+from pneu_bringup import graph as launch
+
 LAUNCH = SRC / 'pneu_bringup' / 'launch' / 'rig.launch.xml'
-ROOT_ELEMENT = ElementTree.parse(LAUNCH).getroot()
-ARGS = {arg.get('name'): arg.get('default') for arg in ROOT_ELEMENT.iter('arg')}
-NODES = {node.get('exec'): node for node in ROOT_ELEMENT.iter('node')}
+GRAPH = launch.read(LAUNCH)
+DEFAULTS = launch.argument_values(GRAPH, {})
 NODE_MODULES = {'plant': 'pneu_plant.plant_node',
                 'controller': 'pneu_fuzzy_controller.controller_node',
-                'experiment': 'pneu_experiment.experiment_node'}
-# Launch defaults that differ from the node's own, on purpose: the graph runs in lockstep, as
-# `make run` does (the plant alone defaults to its realtime clock).
-# What the launch file sets on purpose (the deterministic clock; SCHED_FIFO where permitted).
+                'experiment': 'pneu_experiment.node'}
+# What the launch file sets on purpose, unlike the node's own default: the deterministic clock
+# (the plant alone defaults to its realtime clock), and SCHED_FIFO where permitted.
 DIFFERENT_DEFAULTS = {('plant', 'clock_mode'): 'lockstep', ('plant', 'realtime_priority'): 10,
                       ('controller', 'realtime_priority'): 10}
 
 
-def resolve(text: str, install_prefix=None) -> str:
-    """Substitute $(var) with the args' defaults, $(find-pkg-share P) with the source folder of P
-    (or P's share folder under install_prefix)."""
-    for _ in range(5):  # defaults may hold substitutions themselves
-        text = re.sub(r'\$\(var (\w+)\)', lambda m: ARGS[m.group(1)], text)
-    if install_prefix is None:
-        return re.sub(r'\$\(find-pkg-share (\w+)\)', lambda m: str(SRC / m.group(1)), text)
-    return re.sub(r'\$\(find-pkg-share (\w+)\)',
-                  lambda m: f'{install_prefix}/{m.group(1)}/share/{m.group(1)}', text)
+def source_share(package: str) -> str:
+    """$(find-pkg-share P) in the source tree: setup.py installs P's config/ to share/P/config/."""
+    return str(SRC / package)
 
 
-def node_params(executable: str) -> dict:
+def container_share(package: str) -> str:
+    """$(find-pkg-share P) in the container (docker/Dockerfile builds into /ws/install)."""
+    return f'/ws/install/{package}/share/{package}'
+
+
+def node_params(executable: str, find_share=source_share) -> dict:
     """{name: value} the launch file sets on a node (its defaults substituted)."""
-    return {param.get('name'): resolve(param.get('value'))
-            for param in NODES[executable].iter('param') if param.get('name')}
+    return {name: launch.resolve(value, DEFAULTS, find_share)
+            for name, value in GRAPH.node(executable).params.items()}
 
 
 def program_params(executable: str) -> dict:
@@ -50,36 +51,46 @@ def program_params(executable: str) -> dict:
 
 def test_every_var_is_a_declared_arg():
     used = set(re.findall(r'\$\(var (\w+)\)', LAUNCH.read_text()))
-    assert used and used <= set(ARGS), f'undeclared: {used - set(ARGS)}'
-    unused = set(ARGS) - used
+    assert used and used <= set(GRAPH.args), f'undeclared: {used - set(GRAPH.args)}'
+    unused = set(GRAPH.args) - used
     assert not unused, f'args that nothing uses: {unused}'
 
 
 def test_every_arg_has_a_default_and_a_description():
-    for arg in ROOT_ELEMENT.iter('arg'):
-        assert arg.get('default') is not None and arg.get('description'), arg.attrib
+    for arg in GRAPH.args.values():
+        assert arg.default is not None and arg.description, arg
+
+
+def test_the_trial_duration_is_the_one_of_the_design_module():
+    # The launch file cannot import it, so it writes the value again: this keeps them one.
+    assert float(DEFAULTS['duration']) == DEFAULT_DURATION
+    assert program_params('experiment')['duration'].default == DEFAULT_DURATION
 
 
 def test_the_graph_is_the_three_nodes_of_declared_executables():
     declared = console_scripts()
-    pairs = {(node.get('pkg'), node.get('exec')) for node in NODES.values()}
+    pairs = {(node.package, node.executable) for node in GRAPH.nodes}
     assert pairs == {('pneu_plant', 'plant'), ('pneu_fuzzy_controller', 'controller'),
                      ('pneu_experiment', 'experiment')}
     assert pairs <= declared
-    for executable, node in NODES.items():
-        assert node.get('name') == executable  # the names the experiment looks for
+    for node in GRAPH.nodes:
+        assert node.name == node.executable  # the names the experiment looks for
 
 
 def test_the_experiment_ends_the_launch():
-    assert NODES['experiment'].get('on_exit') == 'shutdown'
-    assert all(NODES[e].get('on_exit') is None for e in ('plant', 'controller'))
+    assert GRAPH.node('experiment').on_exit == 'shutdown'
+    assert all(GRAPH.node(e).on_exit is None for e in ('plant', 'controller'))
 
 
-def test_the_plant_runs_only_for_the_emulator():
-    condition = NODES['plant'].get('if')
-    assert condition == "$(eval '\\'$(var rig)\\' == \\'emulator\\'')"
-    assert ARGS['rig'] == 'emulator'
-    assert 'physical' in program_params('experiment')['rig'].choices
+@pytest.mark.parametrize('rig, started', [
+    pytest.param('emulator', ['plant', 'controller', 'experiment'], id='emulator'),
+    pytest.param('physical', ['controller', 'experiment'], id='physical'),
+])
+def test_the_plant_runs_only_for_the_emulator(rig, started):
+    values = launch.argument_values(GRAPH, {'rig': rig})
+    assert [n.name for n in GRAPH.nodes if launch.runs(n, values, source_share)] == started
+    assert DEFAULTS['rig'] == 'emulator'
+    assert rig in program_params('experiment')['rig'].choices
 
 
 @pytest.mark.parametrize('executable', sorted(NODE_MODULES))
@@ -102,18 +113,15 @@ def test_every_param_is_one_the_node_declares_with_a_value_it_accepts(executable
 
 
 def test_every_file_exists_and_is_installed():
-    files = [resolve(p.get('from')) for p in ROOT_ELEMENT.iter('param') if p.get('from')]
-    files += [resolve(p.get('value')) for p in ROOT_ELEMENT.iter('param')
-              if '$(find-pkg-share' in resolve_vars_only(p.get('value') or '')]
+    files = [launch.resolve(f, DEFAULTS, source_share)
+             for node in GRAPH.nodes for f in node.params_files]
+    files += [value for node in GRAPH.nodes
+              for value in node_params(node.executable).values() if value.startswith(str(SRC))]
     assert len(files) == 2
     for file in map(Path, files):
         assert file.is_file(), file
         package = file.relative_to(SRC).parts[0]
         assert file in installed_files(package).values(), f'{file}: not in setup.py data_files'
-
-
-def resolve_vars_only(text: str) -> str:
-    return re.sub(r'\$\(var (\w+)\)', lambda m: ARGS[m.group(1)], text)
 
 
 def test_the_launch_file_is_installed_where_ros2_launch_finds_it():
@@ -139,17 +147,18 @@ def compose_command(executable: str) -> tuple:
     return command[2], params, files
 
 
+def test_compose_runs_the_nodes_of_the_launch_file():
+    assert set(COMPOSE) == {node.executable for node in GRAPH.nodes}
+
+
 @pytest.mark.parametrize('executable', sorted(NODE_MODULES))
 def test_compose_starts_the_nodes_as_the_launch_file_does(executable):
     package, params, files = compose_command(executable)
-    assert package == NODES[executable].get('pkg')
-    launch_params = {name: resolve(resolve_vars_only(NODES[executable].find(
-        f"param[@name='{name}']").get('value')), install_prefix='/ws/install')
-        for name in node_params(executable)}
+    node = GRAPH.node(executable)
+    assert package == node.package
+    launch_params = node_params(executable, container_share)
     if executable == 'experiment':
         assert params.pop('results_dir') == '/results'  # the container's volume
         launch_params.pop('results_dir')
     assert params == launch_params
-    launch_files = [resolve(p.get('from'), install_prefix='/ws/install')
-                    for p in NODES[executable].iter('param') if p.get('from')]
-    assert files == launch_files
+    assert files == [launch.resolve(f, DEFAULTS, container_share) for f in node.params_files]

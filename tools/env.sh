@@ -9,4 +9,6 @@ export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 source "$_pneu_root/ros2_ws/install/setup.bash"
 export PATH="$_pneu_root/tools/bin:$PATH"
+# A killed node leaves the graph within the 5 s lease this profile sets (the default is 20 s).
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$_pneu_root/src/pneu_runtime/config/fastdds.xml}"
 unset _pneu_root

@@ -20,7 +20,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'experiment = pneu_experiment.experiment_node:main',
+            'experiment = pneu_experiment.node:main',
             # Old names, kept for one release (0.3): each says where the tool now lives.
             'analyze = pneu_experiment.aliases:analyze',
             'batch = pneu_experiment.aliases:batch',

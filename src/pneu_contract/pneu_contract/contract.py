@@ -61,6 +61,25 @@ VALVE_NAME = 'valve'
 FRAME_ID = 'cylinder'
 
 REQUIRED_STREAMS = (STATE_TOPIC,)
+
+
+# The replies of the emulator's services, written by the plant and the controller and read by
+# the experiment: one definition each.
+def reset_reply(stamp_ns: int) -> str:
+    """The plant's ``~/reset`` reply: the stamp [ns] of its reset state."""
+    return f'reset at stamp_ns={int(stamp_ns)}'
+
+
+def reset_stamp(reply: str) -> int | None:
+    """The stamp [ns] a ``reset_reply`` names (None if it names none)."""
+    head, found, number = reply.rpartition('stamp_ns=')
+    return int(number) if found and number.isdigit() else None
+
+
+def setpoint_reply(setpoint: float | None) -> str:
+    """The controller's ``~/reset`` reply: the setpoint [m] it now holds (None: none yet)."""
+    return f'setpoint={None if setpoint is None else float(setpoint)!r}'
+
 OPTIONAL_STREAMS = PRESSURE_TOPICS
 
 NOMINAL_STATE_RATE = 1000.0  # [Hz] the rig's transducer rate (the paper's 1 ms sample)
@@ -77,6 +96,7 @@ DIAG_LATENCY_P99 = 'latency p99 [ms]'  # driver time at receipt - answered stamp
 DIAG_VALID = 'valid commands'
 DIAG_CLAMPED = 'clamped commands'
 DIAG_INVALID = 'invalid commands'
+DIAG_CPU_PER_TICK = 'cpu per tick [us]'  # the process's CPU time per tick over the period
 # The emulator's recorder window (lockstep): ticks held for the recorder, and the times the plant
 # went on without it (the recorder stopped acknowledging for record_timeout).
 DIAG_RECORD_HOLDS = 'recorder holds'

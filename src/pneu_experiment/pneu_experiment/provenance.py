@@ -164,3 +164,35 @@ def open_run(results: Path, new_definition: dict, has_trials: bool) -> dict:
     scratch.write_text(yaml.safe_dump(document, sort_keys=False))
     os.replace(scratch, path)
     return document
+
+
+def fis_digest(fis_file: str) -> str:
+    """SHA-256 of the controller's FIS file (the packaged one for ''): a resume must use the
+    same fuzzy system, not just the same path; ValueError naming the file if it is unreadable."""
+    import hashlib
+
+    if fis_file:
+        path = Path(fis_file)
+    else:
+        from pneu_fuzzy_controller.fuzzy_pd import DEFAULT_FIS, config_path
+
+        path = config_path(DEFAULT_FIS)
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as error:
+        raise ValueError(f'fis_file = {fis_file!r}: cannot read it ({error.strerror})') from None
+
+
+def has_rows(path: Path) -> bool:
+    """True when a trials table holds any row (finished or not)."""
+    try:
+        with path.open(newline='') as stream:
+            return sum(1 for line in stream if line.strip()) > 1
+    except OSError:
+        return False
+
+
+def write_ros_parameters(path: Path, values: dict) -> None:
+    """``values`` as a ROS 2 params file for every node (``/**``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': values}}, sort_keys=False))

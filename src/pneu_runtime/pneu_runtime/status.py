@@ -20,6 +20,8 @@ class ExitStatus(enum.IntEnum):
     """Done, but some trials failed (they are run again on the next run)."""
     ANALYSIS_FAILED = 5
     """The trials are done but the analysis could not be written."""
+    RESULTS_UNWRITABLE = 6
+    """The results folder is full or cannot be written; the trials finished before are kept."""
     INTERRUPTED = 130
     """Stopped by SIGINT or SIGTERM (128 + SIGINT, as a shell reports it)."""
 
@@ -35,6 +37,7 @@ _MEANINGS = {
     ExitStatus.PEER_LOST: 'a peer was lost',
     ExitStatus.FAILED_TRIALS: 'done with failed trials',
     ExitStatus.ANALYSIS_FAILED: 'the analysis failed',
+    ExitStatus.RESULTS_UNWRITABLE: 'the results folder is full or not writable',
     ExitStatus.INTERRUPTED: 'interrupted',
 }
 

@@ -1,0 +1,184 @@
+"""The experiment's recorder: it subscribes to every stream with the QoS its publishers offer
+(as rosbag2 adapts), keeps each trial's serialized messages in memory as received (nothing is
+deserialized or written in the 1 kHz loop), notes what the stall checks need, and writes the
+trial's MCAP file after it.
+
+Lockstep on the emulator, the recorder subscribes reliably and acknowledges on
+``recorder/recorded`` the newest stamp up to which it holds every sample of every stream; the
+plant runs at most its ``record_window`` ahead of that, so the record is complete by
+construction, however loaded the machine: a recorder starved of CPU makes the plant wait
+instead of losing samples. Realtime and physical rigs cannot wait for a recorder: there it
+subscribes best effort, and a lost sample is a counted, reported loss.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from builtin_interfaces.msg import Time
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64
+
+import pneu_recording as recording
+from pneu_contract import contract, messages
+from pneu_experiment.trial_record import TrialRecord
+
+STATE, COMMAND, SETPOINT = messages.STATE_TOPIC, messages.COMMAND_TOPIC, messages.SETPOINT_TOPIC
+PRESSURES = messages.PRESSURE_TOPICS
+TOPICS = {  # topic -> (message class, type name)
+    STATE: (JointState, 'sensor_msgs/msg/JointState'),
+    PRESSURES[0]: (FluidPressure, 'sensor_msgs/msg/FluidPressure'),
+    PRESSURES[1]: (FluidPressure, 'sensor_msgs/msg/FluidPressure'),
+    COMMAND: (JointState, 'sensor_msgs/msg/JointState'),
+    SETPOINT: (Float64, 'std_msgs/msg/Float64'),
+}
+PERIOD_NS = contract.NOMINAL_PERIOD_NS
+# Acknowledge after this many new ticks (or ACK_PERIOD): a tenth of the plant's default 100 ms
+# window, so the plant is never held by the acknowledgement's own pace.
+ACK_TICKS = 10
+ACK_PERIOD = 0.02  # [s]
+
+
+class Contiguous:
+    """The newest stamp up to which every tick of one stream's 1 ms grid has come (from a
+    first stamp on), whatever order the samples come in."""
+
+    def __init__(self, first_ns: int):
+        self.high_ns = first_ns - PERIOD_NS
+        self._ahead = set()
+
+    def add(self, stamp_ns: int) -> None:
+        if stamp_ns <= self.high_ns:
+            return
+        self._ahead.add(stamp_ns)
+        while self.high_ns + PERIOD_NS in self._ahead:
+            self.high_ns += PERIOD_NS
+            self._ahead.discard(self.high_ns)
+
+
+class Recorder:
+    """Subscriptions, the trial record and the acknowledgements of one experiment node.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The experiment node.
+    loop : pneu_runtime.loop.StreamLoop
+        Its loop: the streams are taken without an executor pass.
+    """
+
+    def __init__(self, node, loop):
+        self.node, self.loop = node, loop
+        self.resolved = {topic: node.resolve_topic_name(topic) for topic in TOPICS}
+        self.offered = {}  # topic -> offered QoS profiles seen when the recording started
+        self.record = None
+        self.latest_state = None  # (stamp_ns, CDR bytes) of the newest state
+        self.last_state_wall = self.last_new_state_wall = None  # [s] monotonic
+        self.latest_answered_ns = -1  # the newest state stamp a command answered
+        self.stamp_step = None  # (at stamp [ns], step [ns]): the driver's clock went back
+        self._ack_publisher = None
+        self._acked = (None, 0.0)  # (stamp [ns], wall [s]) of the last acknowledgement
+        self._grid = {}  # lockstep: topic -> Contiguous, while a window is open
+
+    def start(self, acknowledge: bool) -> None:
+        """Subscribe to every stream (once). ``acknowledge``: lockstep on the emulator
+        (reliable subscriptions, acknowledgements on ``recorder/recorded``)."""
+        if self.offered:
+            return
+        if acknowledge:
+            self._ack_publisher = self.node.create_publisher(
+                Time, messages.RECORDED_TOPIC, messages.RECORDED_QOS)
+        for topic, (message_type, _) in TOPICS.items():
+            self.offered[topic] = [info.qos_profile for info in
+                                   self.node.get_publishers_info_by_topic(self.resolved[topic])]
+            if topic == SETPOINT:  # the experiment's own: written per trial as it was sent
+                continue
+            self.loop.add_stream(self.node.create_subscription(
+                message_type, topic, self._callback_for(topic),
+                messages.recording_qos(self.offered[topic], reliable=acknowledge), raw=True))
+
+    def _callback_for(self, topic: str):
+        def record_callback(data: bytes, info):
+            self.add(topic, data, info.get('received_timestamp') or time.time_ns())
+
+        return record_callback
+
+    def add(self, topic: str, data: bytes, receive_ns: int) -> None:
+        """Keep one received message (serialized) and note what the stall checks need."""
+        stamp_ns = recording.cdr_header_stamp(data)
+        if topic == STATE:
+            now = time.monotonic()
+            self.last_state_wall = now
+            previous = self.latest_state[0] if self.latest_state else None
+            if previous is None or stamp_ns != previous:
+                self.last_new_state_wall = now
+            if previous is not None and stamp_ns < previous and self.stamp_step is None:
+                self.stamp_step = (previous, stamp_ns - previous)
+            self.latest_state = (stamp_ns, data)
+        elif topic == COMMAND:
+            self.latest_answered_ns = max(self.latest_answered_ns, stamp_ns)
+        if self.record is not None:
+            self.record.add(topic, receive_ns, stamp_ns, data)
+        if self._ack_publisher is not None:
+            self._acknowledge(topic, stamp_ns)
+
+    def _acknowledge(self, topic: str, stamp_ns: int) -> None:
+        """Lockstep: publish the newest stamp up to which every stream is held (outside a
+        window: the newest state)."""
+        if self._grid:
+            if topic in self._grid:
+                self._grid[topic].add(stamp_ns)
+            held_ns = min(grid.high_ns for grid in self._grid.values())
+        elif topic == STATE:
+            held_ns = stamp_ns
+        else:
+            return
+        acked_ns, acked_wall = self._acked
+        now = time.monotonic()
+        if acked_ns is None or held_ns >= acked_ns + ACK_TICKS * PERIOD_NS or (
+                held_ns > acked_ns and now - acked_wall > ACK_PERIOD):
+            self._ack_publisher.publish(messages.time_message(held_ns))
+            self._acked = (held_ns, now)
+
+    def open(self, start_ns: int, duration: float, grid_topics=()) -> TrialRecord:
+        """Open the trial window [start_ns, start_ns + duration) [ns, s]; ``grid_topics``: the
+        streams whose ticks the acknowledgements wait for (lockstep)."""
+        self.record = TrialRecord(start_ns, start_ns + int(round(duration * 1e9)))
+        self.stamp_step = None
+        if self._ack_publisher is not None:
+            self._grid = {topic: Contiguous(start_ns) for topic in grid_topics}
+        if self.latest_state is not None:  # the current state counts as this trial's first
+            stamp_ns, data = self.latest_state
+            if stamp_ns >= start_ns:
+                self.add(STATE, data, time.time_ns())
+        return self.record
+
+    def close(self) -> TrialRecord:
+        """The trial's record; the recorder keeps listening, with no window open."""
+        record, self.record, self._grid = self.record, None, {}
+        return record
+
+    def write_mcap(self, path: Path, record: TrialRecord, metadata: dict,
+                   setpoint: float) -> None:
+        """The trial's messages as a rosbag2-compatible MCAP file (written to ``.partial``
+        and renamed when complete), with the ``trial`` metadata and the step as it was sent."""
+        channels = {self.resolved[topic]: recording.Channel(
+            type_name, [recording.qos_mapping(q) for q in self.offered.get(topic, [])])
+            for topic, (_, type_name) in TOPICS.items()}
+        recorder = recording.McapRecorder(path, channels)
+        recorder.add_metadata('trial', metadata)
+        first = record.in_window(STATE)  # the step as it was sent: with the window's first state
+        sent_ns = first[0][0] if first else time.time_ns()
+        recorder.write(self.resolved[SETPOINT], sent_ns,
+                       serialize_message(messages.setpoint_message(setpoint)), record.start_ns)
+        received = sorted(((self.resolved[topic], receive_ns, data)
+                           for topic in TOPICS if topic != SETPOINT
+                           for receive_ns, _, data in record.messages.get(topic, [])),
+                          key=lambda message: message[1])
+        stamped = [self.resolved[topic] for topic in TOPICS if topic != SETPOINT]
+        kept, _ = recording.trial_messages(received, record.start_ns, record.end_ns, stamped)
+        for topic, receive_ns, data, publish_ns in kept:
+            recorder.write(topic, receive_ns, data, publish_ns)
+        recorder.close()

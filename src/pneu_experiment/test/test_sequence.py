@@ -1,0 +1,148 @@
+"""The experiment's sequencing, in-process: an incomplete record runs again then fails, the
+experiment's own pause is no peer's fault, the confirmation trial, the operator's prompts."""
+
+import json
+from types import SimpleNamespace
+
+import pytest
+import rclpy
+
+from pneu_experiment.node import ExperimentNode
+from pneu_experiment.peers import OwnStallError
+from pneu_experiment.sequence import RECORDING_RETRIES, RecordingGapError, Sequencer, outcome
+
+pytestmark = pytest.mark.graph
+
+
+@pytest.fixture()
+def node(tmp_path):
+    rclpy.init(args=['--ros-args', '-p', f'results_dir:={tmp_path}'])
+    node = ExperimentNode()
+    yield node
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def sequencer(node):
+    return Sequencer(node, writer=None)
+
+
+def flaky(failures, error=RecordingGapError):
+    calls = []
+
+    def run_trial(trial):
+        calls.append(trial.number)
+        if len(calls) <= failures:
+            raise error('record incomplete: chamber1/pressure misses 3 of 8000 ticks')
+        return {'trial': trial.number, 'status': 'ok'}
+
+    return run_trial, calls
+
+
+@pytest.mark.parametrize('error', [RecordingGapError, OwnStallError], ids=['gap', 'own-stall'])
+@pytest.mark.parametrize('failures', [0, 1, RECORDING_RETRIES])
+def test_an_incomplete_record_or_an_own_stall_is_run_again(node, failures, error, capfd):
+    runner = sequencer(node)
+    runner.run_trial, calls = flaky(failures, error)
+    trial = runner.trial(node.design, 0, None, 'trial 1')
+    assert runner.run_complete_trial(trial) == {'trial': 1, 'status': 'ok'}
+    assert len(calls) == failures + 1
+    assert capfd.readouterr().err.count('running it again') == failures
+
+
+def test_a_record_that_stays_incomplete_fails_the_trial(node, capfd):
+    runner = sequencer(node)
+    runner.run_trial, calls = flaky(RECORDING_RETRIES + 1)
+    row = runner.run_complete_trial(runner.trial(node.design, 0, None, 'trial 1'))
+    assert len(calls) == RECORDING_RETRIES + 1
+    assert row['trial'] == 1 and row['m'] == 3.0
+    assert row['status'] == 'failed: record incomplete: chamber1/pressure misses 3 of 8000 ticks'
+    assert 'giving up' in capfd.readouterr().err
+
+
+def test_a_silence_while_the_experiment_itself_paused_is_its_own_stall(node):
+    """A peer's silence is only the peer's fault when the experiment was listening."""
+    import time
+
+    from pneu_experiment.peers import PeerLostError
+
+    limit = node.settings['stall_timeout']
+    node.recorder.last_state_wall = node.recorder.last_new_state_wall = time.monotonic()
+    node.peers.spin_once(0.0)
+    time.sleep(limit * 1.2)  # the experiment does not listen
+    with pytest.raises(OwnStallError, match='the experiment itself did not listen'):
+        node.check_peers_alive(None)
+    for _ in range(int(limit * 1.2 / 0.05) + 2):  # it listens, and nothing comes
+        node.peers.spin_once(0.05)
+    with pytest.raises(PeerLostError, match='stopped publishing'):
+        node.check_peers_alive(None)
+
+
+def test_a_failed_trial_is_logged_without_metrics():
+    assert outcome({'trial': 1, 'status': 'failed: plant rejected the factors'}) == \
+        'failed: plant rejected the factors'
+    assert outcome({'Ts': 0.5, 'OS': 1.0, 'Fmax': 20.0, 'status': 'ok'}) == \
+        'Ts = 0.500 s, OS = 1.00 %, Fmax = 20.0 N (ok)'
+
+
+@pytest.fixture(scope='module')
+def analysed(tmp_path_factory):
+    """A results folder whose analysis (of the paper's Table 4) has a desirability optimum."""
+    from pneu_analysis import analyze
+
+    folder = tmp_path_factory.mktemp('analysed')
+    assert analyze.main(['--table', str(analyze.config_path('paper_table4.csv')),
+                         '--out', str(folder), '--paper', 'none']) == 0
+    return folder
+
+
+@pytest.fixture()
+def physical(analysed):
+    rclpy.init(args=['--ros-args', '-p', f'results_dir:={analysed}', '-p', 'rig:=physical'])
+    node = ExperimentNode()
+    yield node
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+@pytest.mark.parametrize('status, expected', [
+    pytest.param('ok', 0, id='ok'),
+    pytest.param('failed: loop answered 93.1 % < 99 %', 4, id='failed'),
+])
+def test_the_confirmation_runs_the_optimum_and_compares_it(physical, analysed, status,
+                                                            expected):
+    runs, analyses = [], []
+    runner = sequencer(physical)
+
+    def run_complete_trial(trial):
+        runs.append((trial.factors, trial.number, trial.path))
+        return {'trial': trial.number, 'Ts': 1.0, 'OS': 2.0, 'ITAE': 0.01, 'Fmax': 500.0,
+                'status': status}
+
+    runner.run_complete_trial = run_complete_trial
+    runner.analyse = lambda extra=(): analyses.append(list(extra)) or 0
+    assert runner.confirm(None) == expected
+    optimum = json.loads((analysed / 'analysis.json').read_text())['optimum']['actual']
+    (factors, number, path), = runs
+    assert number == 28 and path == analysed / 'confirmation.mcap'  # beside mcap/, not in it
+    assert factors['m'] == pytest.approx(optimum['m'])
+    # A physical rig's operator fits one of the design's cylinders, not an optimum's bore.
+    assert factors['d'] in (0.006, 0.025, 0.05)
+    assert factors['d'] == min((0.006, 0.025, 0.05), key=lambda d: abs(d - optimum['d']))
+    record = json.loads((analysed / 'confirmation.json').read_text())
+    assert record['factors'] == factors and record['status'] == status
+    assert record['measured'] == {'Ts': 1.0, 'OS': 2.0, 'ITAE': 0.01, 'Fmax': 500.0}
+    assert analyses == [['--confirmation', str(analysed / 'confirmation.json')]]
+
+
+def test_the_operator_is_told_the_settings_once_per_change(physical, capfd):
+    rig = physical.rig
+    rig.settings = {**rig.settings, 'operator_prompt': False}
+    design = physical.design
+    for index in (0, 0, 1):
+        rig.operator_settings(SimpleNamespace(design=design,
+                                              factors=design.factor_values(index)))
+    log = capfd.readouterr().err
+    assert log.count('operator: set the load to 3 kg, set the supply to 0.2 MPa, fit the 6 mm '
+                     'cylinder') == 1
+    assert log.count('fit the 25 mm cylinder') == 1
