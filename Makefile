@@ -10,7 +10,7 @@ BUILD_STAMP := $(WS)/install/.build-stamp
 SOURCES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null)
 IN_ENV := source tools/env.sh &&
 
-.PHONY: setup build-locked run test test-fast lint bench lock clean image colcon-test
+.PHONY: setup build-locked run test test-fast lint bench lock clean image colcon-test image-test
 
 setup: $(BUILD_STAMP)
 
@@ -54,6 +54,12 @@ colcon-test: setup           # the package tests as colcon runs them
 
 image:                       # needs a Docker engine; not part of make test or CI
 	docker build -f docker/Dockerfile -t pneu-rig .
+
+# The PyPI image built with podman and the graph run in three containers (docker/image_test.sh;
+# CI runs it after make test). Installs podman with apt when missing and root; caches outside
+# the clone, in /var/cache/pneu-rig.
+image-test:
+	bash docker/image_test.sh
 
 lint: setup
 	$(IN_ENV) ruff check .

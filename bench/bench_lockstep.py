@@ -17,6 +17,7 @@ Measures, one after the other on this machine:
 The target: lockstep >= 0.8 x the ping-pong rate of the same loop style, with and without the
 experiment. The graph's processes are started with ``ros2 run`` (the installed packages: run
 ``make setup`` after changing the sources). Helpers here are shared with bench_realtime.py.
+``main`` returns the figures (bench/run_all.py writes them into docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -36,10 +37,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'tools'))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from cpu import process_cpu, scheduling_policy  # noqa: E402
 from launch_graph import ros2_run, stop  # noqa: E402
 from pingpong import measure as pingpong  # noqa: E402
 
 PLANT_STATUS = 'pneu_plant: valve driver'
+CONTROLLER_STATUS = 'pneu_fuzzy_controller: controller'
 DEFAULT_DESIGN = ((3.0, 0.6, 0.025), (10.0, 0.4, 0.05), (5.0, 0.2, 0.006))  # (m, Ps, d)
 
 
@@ -62,7 +65,9 @@ def design_file(folder: Path, runs=DEFAULT_DESIGN) -> Path:
 
 
 class Diagnostics:
-    """The plant's /diagnostics as this process receives them: (monotonic time, values)."""
+    """The plant's /diagnostics as this process receives them: (monotonic time, level,
+    summary, values, CPU time [s] of each process in ``pids`` at receipt); the controller's in
+    ``controller_statuses``."""
 
     def __init__(self):
         import rclpy
@@ -74,6 +79,9 @@ class Diagnostics:
         rclpy.init()
         self.node = rclpy.create_node('bench_diagnostics')
         self.statuses = []
+        self.controller_statuses = []
+        self.pids = {}  # role -> pid of a graph process whose CPU time is sampled
+        self.policies = {}  # role -> its scheduling policy when last sampled
         self.node.create_subscription(messages.DiagnosticArray, messages.DIAGNOSTICS_TOPIC,
                                       self.diagnostics_callback, 50)
         self.setpoint = self.node.create_publisher(Float64, messages.SETPOINT_TOPIC,
@@ -93,10 +101,16 @@ class Diagnostics:
 
         for name, level, summary, values in messages.diagnostics_values(message):
             if name == PLANT_STATUS:
-                self.statuses.append((time.monotonic(), level, summary, values))
+                pids = list(self.pids.items())
+                cpu = {role: process_cpu(pid) for role, pid in pids}
+                self.policies.update((role, scheduling_policy(pid)) for role, pid in pids)
+                self.statuses.append((time.monotonic(), level, summary, values, cpu))
+            elif name == CONTROLLER_STATUS:
+                self.controller_statuses.append((time.monotonic(), level, summary, values))
 
-    def since(self, start: float) -> list:
-        return [s for s in self.statuses if s[0] >= start]
+    def since(self, start: float, controller: bool = False) -> list:
+        return [s for s in (self.controller_statuses if controller else self.statuses)
+                if s[0] >= start]
 
     def wait_for(self, condition, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -120,10 +134,14 @@ def periodic(statuses) -> list:
     return [s for s in statuses if 'interim' not in s[3]]
 
 
-def start_peers(clock_mode: str, log, plant_args=(), controller_args=()):
+def start_peers(clock_mode: str, log, plant_args=(), controller_args=(), diagnostics=None):
+    """Plant and controller (their CPU time sampled by ``diagnostics`` if given)."""
     plant = ros2_run('pneu_plant', 'plant', '-p', f'clock_mode:={clock_mode}', *plant_args,
                      log=log)
     controller = ros2_run('pneu_fuzzy_controller', 'controller', *controller_args, log=log)
+    if diagnostics is not None:
+        diagnostics.pids.clear()
+        diagnostics.pids.update(plant=plant.pid, controller=controller.pid)
     return [plant, controller]
 
 
@@ -135,26 +153,37 @@ def stop_all(processes) -> None:
 EXPERIMENT = ['ros2', 'run', 'pneu_experiment', 'experiment']
 
 
-def run_experiment(design: str, duration: float, results: Path, timeout: float = 3600.0):
+def run_experiment(design: str, duration: float, results: Path, timeout: float = 3600.0,
+                   diagnostics=None):
     """Run the experiment to its end; return (exit status, wall time [s], its output).
-    ``EXPERIMENT`` is the command (``--experiment SCRIPT`` replaces it, to measure a change)."""
+    ``EXPERIMENT`` is the command (``--experiment SCRIPT`` replaces it, to measure a change);
+    ``diagnostics`` (if given) samples its CPU time."""
     started = time.monotonic()
-    run = subprocess.run([*EXPERIMENT, '--ros-args',
-                          '-p', f'design:={design}', '-p', f'duration:={float(duration)}',
-                          '-p', f'results_dir:={results}', '-p', 'analyze:=false'],
-                         capture_output=True, text=True, timeout=timeout)
-    return run.returncode, time.monotonic() - started, run.stdout + run.stderr
+    with subprocess.Popen([*EXPERIMENT, '--ros-args',
+                           '-p', f'design:={design}', '-p', f'duration:={float(duration)}',
+                           '-p', f'results_dir:={results}', '-p', 'analyze:=false'],
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True) as process:
+        if diagnostics is not None:
+            diagnostics.pids['experiment'] = process.pid
+        try:
+            output, _ = process.communicate(timeout=timeout)
+        finally:
+            if diagnostics is not None:
+                diagnostics.pids.pop('experiment', None)
+    return process.returncode, time.monotonic() - started, output
 
 
 def experiment_on_graph(clock_mode: str, log, plant_args, controller_args, design: str,
                         duration: float, results: Path, diagnostics):
     """Start plant and controller, run the experiment on them, stop them; return (exit status,
     wall time [s], output, the plant's /diagnostics statuses during the experiment)."""
-    peers = start_peers(clock_mode, log, plant_args, controller_args)
+    peers = start_peers(clock_mode, log, plant_args, controller_args, diagnostics)
     try:
         time.sleep(2.0)
         start = time.monotonic()
-        status, wall, output = run_experiment(design, duration, results)
+        status, wall, output = run_experiment(design, duration, results,
+                                              diagnostics=diagnostics)
         return status, wall, output, diagnostics.since(start)
     finally:
         stop_all(peers)
@@ -190,7 +219,7 @@ def alone(diagnostics: Diagnostics, seconds: float, clock_mode: str, log, plant_
     """Plant and controller alone for ``seconds`` (setpoint 0.1 m); their periodic statuses."""
     from pneu_contract import messages
 
-    peers = start_peers(clock_mode, log, plant_args, controller_args)
+    peers = start_peers(clock_mode, log, plant_args, controller_args, diagnostics)
     try:
         start = time.monotonic()
         if not diagnostics.wait_for(lambda s: s[0] > start and s[3].get('lifecycle state')
@@ -239,7 +268,7 @@ def main(argv=None):
     folder = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
     print(f'load before: {load()}  (ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}, logs in '
           f'{folder})')
-    floor = {style: pingpong(style, options.pingpong_seconds)
+    floor = {style: pingpong(style, options.pingpong_seconds)[0]
              for style in ('waitset', 'executor')}
     print(f'ping-pong: {floor["waitset"]:.0f} round trips/s with the rig\'s loop (waitset), '
           f'{floor["executor"]:.0f} with a SingleThreadedExecutor  (load {load()})')
@@ -276,8 +305,10 @@ def main(argv=None):
     finally:
         log.close()
         diagnostics.close()
-    return 0
+    return {'floor': floor, 'alone': alone_rate, 'recorded': rate, 'ticking': ticking,
+            'real_time': plant_time / wall, 'load': load()}
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    main()
+    sys.exit(0)

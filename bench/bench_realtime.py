@@ -6,17 +6,22 @@ the realtime trials against their batch (= lockstep) twins, in one run.
 
 Measures, one after the other:
 
-1. the ping-pong floor (bench/pingpong.py, the rig's loop): its round trip is the least loop
-   latency a realtime tick can have;
+1. the ping-pong floor (bench/pingpong.py, the rig's loop) in both forms, message objects and
+   raw CDR: its round trip is the least loop latency a realtime tick can have, its CPU per
+   side the least CPU a node's tick can cost;
 2. plant + controller alone (realtime, a setpoint published) for ``--alone-seconds``;
 3. the experiment recording a design on the realtime plant (``analyze:=false``).
 
 For 2 and 3 it prints the plant's own figures, summed over its /diagnostics periods: states
 answered by a command (and answered before the next tick), loop latency p99 (plant time at
 receipt minus the answered stamp; the worst period's p99), tick period error p99 (the worst
-period's), ticks skipped against the wall clock, watchdog trips, the longest GC pause; for 3
-also the experiment's per-trial loop columns and each trial's Ts, OS, Fmax against
-``pneu_offline.batch.run_design`` of the same design (the lockstep graph equals it to 1e-9).
+period's), ticks skipped against the wall clock, watchdog trips, the longest GC pause; each
+process's CPU time per tick (from /proc over the ticking periods: bench/cpu.py; the nodes' own
+``cpu per tick [us]`` beside it) against the targets of issue 21, as ratios to the raw
+ping-pong of this run; for 3 also the experiment's per-trial loop columns and each trial's Ts,
+OS, Fmax against ``pneu_offline.batch.run_design`` of the same design (the lockstep graph
+equals it to 1e-9). ``main`` returns the figures (bench/run_all.py writes them into
+docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import os
 import statistics
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -42,6 +48,7 @@ from bench_lockstep import (  # noqa: E402
     own_domain,
     periodic,
 )
+from cpu import cpu_per_tick, reported  # noqa: E402
 from pingpong import measure as pingpong  # noqa: E402
 
 TARGETS = {  # figure -> (limit, 'min' or 'max')
@@ -51,6 +58,8 @@ TARGETS = {  # figure -> (limit, 'min' or 'max')
     'skipped_fraction': (0.001, 'max'),
 }
 TWIN_LIMITS = {'Ts': ('abs', 0.002), 'OS': ('abs', 0.2), 'Fmax': ('rel', 0.005)}
+TOTAL_CPU_TARGET = 450.0  # [us] per tick: plant + controller + experiment recording
+CONTROLLER_CPU_RATIO = 1.3  # controller CPU per tick / raw ping-pong CPU per side, at most
 
 
 def loop_figures(statuses) -> dict:
@@ -109,6 +118,39 @@ def print_figures(label: str, figures: dict) -> None:
           f'{figures["gc_pause_max_ms"]:.3f} ms  (load {load()})')
 
 
+def cpu_figures(statuses, controller_statuses, floor_cpu: float) -> dict:
+    """CPU per tick [us] of each process (and ``total``), the controller's own report and the
+    ratios against ``floor_cpu``, the raw ping-pong's CPU per side [us]."""
+    figures = cpu_per_tick(statuses)
+    figures['controller_reported'] = reported(controller_statuses)
+    figures['plant_reported'] = reported(statuses)
+    if 'controller' in figures:
+        figures['controller_ratio'] = figures['controller'] / floor_cpu
+    if 'total' in figures:
+        figures['total_ratio'] = figures['total'] / floor_cpu
+    return figures
+
+
+def print_cpu(figures: dict, recording: bool) -> None:
+    if 'total' not in figures:
+        print('  CPU per tick         no ticking period measured')
+        return
+    parts = [f'{role} {figures[role]:.0f} us' for role in ('plant', 'controller', 'experiment')
+             if role in figures]
+    line = (f'  CPU per tick         {", ".join(parts)}; total {figures["total"]:.0f} us '
+            f'({figures["total_ratio"]:.2f} x raw ping-pong per side)')
+    if recording:
+        line += (f'  target total <= {TOTAL_CPU_TARGET:.0f} us: '
+                 + ('met' if figures['total'] <= TOTAL_CPU_TARGET else 'NOT met'))
+    if 'controller_ratio' in figures:
+        met = figures['controller_ratio'] <= CONTROLLER_CPU_RATIO
+        line += (f'\n  controller           {figures["controller_ratio"]:.2f} x raw ping-pong per '
+                 f'side  target <= {CONTROLLER_CPU_RATIO} x: {"met" if met else "NOT met"}')
+    line += (f'\n  as the nodes report  plant {figures["plant_reported"]:.0f} us, controller '
+             f'{figures["controller_reported"]:.0f} us (median of their periods)')
+    print(line)
+
+
 def print_periods(statuses) -> None:
     keys = ('lifecycle state', 'states published', 'states answered',
             'answered before the next tick', 'latency p50 [ms]', 'latency p99 [ms]',
@@ -142,7 +184,27 @@ def twins(design: str, duration: float, table) -> list[str]:
         lines.append(f'  trial {int(real["trial"])} [{real["status"]}]: ' + ', '.join(parts))
     lines.append('  twins (Ts within 2 ms, OS within 0.2 pp, Fmax within 0.5 %): '
                  + ('met' if all_met else 'NOT met'))
-    return lines
+    return lines, all_met
+
+
+def measure_floor(seconds: float) -> dict:
+    """Both ping-pong forms of this run: {form: (round trips/s, CPU per side [us])}."""
+    floor = {form: pingpong(form, seconds) for form in ('waitset', 'raw')}
+    for form, label in (('waitset', 'message objects'), ('raw', 'raw CDR')):
+        rate, cpu = floor[form]
+        print(f'ping-pong (the rig\'s loop, {label}): {rate:.0f} round trips/s = '
+              f'{1e6 / rate:.0f} us a round trip, {cpu:.0f} us CPU per round trip one side  '
+              f'(load {load()})')
+    return floor
+
+
+def met(figures: dict) -> bool:
+    """Every realtime target of one run (loop, CPU, twins) met."""
+    loop = all(verdict(name, figures['loop'][name]) == 'met' for name in TARGETS)
+    cpu = figures['cpu']
+    return (loop and figures.get('twins_met', False)
+            and cpu.get('total', math.inf) <= TOTAL_CPU_TARGET
+            and cpu.get('controller_ratio', math.inf) <= CONTROLLER_CPU_RATIO)
 
 
 def main(argv=None):
@@ -164,41 +226,65 @@ def main(argv=None):
     print(f'load before: {load()}  (ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}, logs in '
           f'{folder}; plant {" ".join(options.plant_arg) or "defaults"}, controller '
           f'{" ".join(options.controller_arg) or "defaults"})')
-    floor = pingpong('waitset', options.pingpong_seconds)
-    print(f'ping-pong (the rig\'s loop): {floor:.0f} round trips/s = {1e6 / floor:.0f} us a '
-          f'round trip  (load {load()})')
+    floor = measure_floor(options.pingpong_seconds)
+    result = {'load_before': load(), 'floor': floor,
+              'priority': ' '.join(options.plant_arg) or 'normal'}
     diagnostics = Diagnostics()
     log = (folder / 'nodes.log').open('ab')
     try:
         if not options.skip_alone:
+            start = time.monotonic()
             statuses = alone(diagnostics, options.alone_seconds, 'realtime', log, plant_args,
                              controller_args)
+            result['alone'] = {'loop': loop_figures(statuses), 'cpu': cpu_figures(
+                statuses, diagnostics.since(start, controller=True), floor['raw'][1])}
             print_figures(f'plant + controller alone, {options.alone_seconds:g} s',
-                          loop_figures(statuses))
-        design = options.design or str(design_file(folder))
-        status, wall, output, statuses = experiment_on_graph(
-            'realtime', log, plant_args, controller_args, design, options.duration,
-            folder / 'results', diagnostics)
-        if status not in (0, 4):
-            print(output[-3000:])
-            raise SystemExit(f'experiment exited with {status}')
-        import pandas as pd
-
-        table = pd.read_csv(folder / 'results' / 'trials.csv')
-        print_figures(f'with the experiment recording ({len(table)} trials x '
-                      f'{options.duration:g} s)', loop_figures(statuses))
-        if options.periods:
-            print_periods(statuses)
-        print('  the experiment\'s view per trial (recorder clock): ' + '; '.join(
-            f'trial {int(r.trial)} answered {100 * r.answered:.2f} %, latency p99 '
-            f'{1e3 * r.latency_p99:.2f} ms, skipped {int(r.skipped_ticks)}, trips '
-            f'{r.watchdog_trips:g}' for r in table.itertuples()))
-        print('\n'.join(twins(design, options.duration, table)))
+                          result['alone']['loop'])
+            print_cpu(result['alone']['cpu'], recording=False)
+        result['recording'] = recording_run(options, folder, log, plant_args, controller_args,
+                                            diagnostics, floor)
+        result['met'] = met(result['recording'])
+        result['load_after'] = load()
     finally:
         log.close()
         diagnostics.close()
-    return 0
+    return result
+
+
+def recording_run(options, folder, log, plant_args, controller_args, diagnostics,
+                  floor) -> dict:
+    """The experiment recording a design on the realtime graph: its figures, printed."""
+    design = options.design or str(design_file(folder))
+    start = time.monotonic()
+    status, wall, output, statuses = experiment_on_graph(
+        'realtime', log, plant_args, controller_args, design, options.duration,
+        folder / 'results', diagnostics)
+    if status not in (0, 4):
+        print(output[-3000:])
+        raise SystemExit(f'experiment exited with {status}')
+    import pandas as pd
+
+    table = pd.read_csv(folder / 'results' / 'trials.csv')
+    figures = {'loop': loop_figures(statuses), 'trials': len(table), 'cpu': cpu_figures(
+        statuses, diagnostics.since(start, controller=True), floor['raw'][1]),
+        'policies': dict(diagnostics.policies)}
+    print('  scheduling           ' + ', '.join(f'{role} {policy}' for role, policy
+                                                in figures['policies'].items()))
+    print_figures(f'with the experiment recording ({len(table)} trials x '
+                  f'{options.duration:g} s)', figures['loop'])
+    print_cpu(figures['cpu'], recording=True)
+    if options.periods:
+        print_periods(statuses)
+    print('  the experiment\'s view per trial (recorder clock): ' + '; '.join(
+        f'trial {int(r.trial)} answered {100 * r.answered:.2f} %, latency p99 '
+        f'{1e3 * r.latency_p99:.2f} ms, skipped {r.skipped_ticks:g}, trips '
+        f'{r.watchdog_trips:g}' for r in table.itertuples()))
+    lines, figures['twins_met'] = twins(design, options.duration, table)
+    figures['twins'] = lines
+    print('\n'.join(lines))
+    return figures
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    main()
+    sys.exit(0)

@@ -1,5 +1,8 @@
 """Benchmarks (run by hand: `make bench`; never part of the tests). Prints ratios measured in
-this one run next to the absolute times.
+this one run next to the absolute times, and writes them, with the date, the conditions (load
+average, kernel, transports, priorities) and the ping-pong of this run, into
+docs/benchmarks.md between its ``make bench`` markers (``write_block``; nothing is copied by
+hand, so a stale figure cannot survive a rerun).
 
 * plant: one 1 ms tick (Plant.step, the node's path) per bore: median and p99;
 * batch: the 27-trial design x 8 s through the compiled closed loop (trials in parallel), as x
@@ -7,13 +10,21 @@ this one run next to the absolute times.
 * controller: one scalar inference (FuzzyPD.infer_scalar, the node's path) against scikit-fuzzy's
   ControlSystemSimulation for an equivalent system (same MFs and rules, centroid on a fine
   universe: scikit-fuzzy has no Sugeno inference), same run;
-* the node graphs (``--graphs``, a few minutes): bench_lockstep.py and bench_realtime.py, each
-  against the bare ping-pong of the same run, with plant and controller at SCHED_FIFO 10 as
-  tools/launch_graph.py starts them (``--normal-priority`` for the nodes' defaults).
+* the node graphs (``--graphs``, about ten minutes): the ping-pong in its three styles,
+  bench_lockstep.py, then bench_realtime.py ``--realtime-runs`` times (default 3, consecutive)
+  with plant and controller at SCHED_FIFO 10 as tools/launch_graph.py starts them, and once at
+  the nodes' default (normal) priority; each against the ping-pong of its own run;
+* then (``--profile SECONDS`` per trial, default 4; 0 for none) plant and controller
+  instrumented during one more realtime run with the experiment recording
+  (bench/profile_nodes.py: py-spy reads no process memory in this container); the per-tick
+  breakdown goes on the page.
 """
 
 import argparse
 import dataclasses
+import datetime
+import os
+import platform
 import sys
 import time
 from pathlib import Path
@@ -27,6 +38,11 @@ from pneu_offline import closed_loop
 from pneu_offline.batch import run_design
 from pneu_plant.model import Plant, PlantParams
 
+ROOT = Path(__file__).resolve().parent.parent
+PAGE = ROOT / 'docs' / 'benchmarks.md'
+BEGIN, END = '<!-- make bench: begin -->', '<!-- make bench: end -->'
+FIFO = ['--plant-arg', 'realtime_priority:=10', '--controller-arg', 'realtime_priority:=10']
+
 
 def timed(function, repeats):
     samples = np.empty(repeats)
@@ -37,17 +53,22 @@ def timed(function, repeats):
     return np.median(samples) / 1e3, np.percentile(samples, 99) / 1e3  # [us]
 
 
-def bench_plant():
+def report(lines: list, line: str) -> None:
+    print(line, flush=True)
+    lines.append(line)
+
+
+def bench_plant(lines):
     for bore in (0.006, 0.025, 0.05):
         plant = Plant(dataclasses.replace(PlantParams.default(), bore=bore))
         state = plant.initial_state()
         plant.step(state, 3.0)
         median, p99 = timed(lambda plant=plant, state=state: plant.step(state, 3.0), 20000)
-        print(f'plant tick d = {bore * 1e3:4.0f} mm: median {median:6.1f} us, p99 {p99:6.1f} us '
-              f'(target 100 / 250 us)')
+        report(lines, f'plant tick d = {bore * 1e3:4.0f} mm: median {median:6.1f} us, p99 '
+                      f'{p99:6.1f} us (target 100 / 250 us)')
 
 
-def bench_batch(repeats=5):
+def bench_batch(lines, repeats=5):
     design, params, controller = Design.paper_full_factorial(), PlantParams.default(), \
         FuzzyPD.default()
     run_design(design, params, controller, duration=0.01)  # compile, start the threads
@@ -63,10 +84,11 @@ def bench_batch(repeats=5):
     elapsed = timed(parallel, repeats)[0] * 1e-6  # median [s]
     one_thread = timed(serial, repeats)[0] * 1e-6
     simulated = 27 * 8.0
-    print(f'batch 27 x 8 s (median of {repeats}): {elapsed:.3f} s wall = '
-          f'{simulated / elapsed:.0f}x real time (target >= 1000x) on '
-          f'{numba.get_num_threads()} threads; one trial at a time {simulated / one_thread:.0f}x, '
-          f'so the threads give {one_thread / elapsed:.2f}x')
+    report(lines, f'batch 27 x 8 s (median of {repeats}): {elapsed:.3f} s wall = '
+                  f'{simulated / elapsed:.0f}x real time (target >= 1000x) on '
+                  f'{numba.get_num_threads()} threads; one trial at a time '
+                  f'{simulated / one_thread:.0f}x, so the threads give '
+                  f'{one_thread / elapsed:.2f}x')
 
 
 def skfuzzy_system():
@@ -90,7 +112,7 @@ def skfuzzy_system():
     return control.ControlSystemSimulation(control.ControlSystem(rules), cache=False)
 
 
-def bench_controller():
+def bench_controller(lines):
     controller = FuzzyPD.default()
     ours, ours_p99 = timed(lambda: controller.infer_scalar(1.3, -0.2), 50000)
     simulation = skfuzzy_system()
@@ -101,30 +123,182 @@ def bench_controller():
         simulation.compute()
 
     theirs, _ = timed(library, 200)
-    print(f'fuzzy inference: median {ours:.2f} us (p99 {ours_p99:.2f}), scikit-fuzzy '
-          f'{theirs:.0f} us: {theirs / ours:.0f}x faster (targets 20 us, 500x)')
+    report(lines, f'fuzzy inference: median {ours:.2f} us (p99 {ours_p99:.2f}), scikit-fuzzy '
+                  f'{theirs:.0f} us: {theirs / ours:.0f}x faster (targets 20 us, 500x)')
 
 
-def bench_graphs(normal_priority: bool):
+def bench_graphs(realtime_runs: int, profile_seconds: float) -> dict:
+    """The node-graph benchmarks; their figures (see ``graph_block``)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import bench_lockstep
     import bench_realtime
+    import pingpong
+    import profile_nodes
 
-    priority = [] if normal_priority else [
-        '--plant-arg', 'realtime_priority:=10', '--controller-arg', 'realtime_priority:=10']
-    bench_lockstep.main(priority)
-    bench_realtime.main(priority)
+    figures = {'pingpong': {style: pingpong.measure(style) for style in pingpong.STYLES},
+               'pingpong_load': bench_lockstep.load()}
+    figures['lockstep'] = _guarded(bench_lockstep.main, FIFO)
+    figures['fifo'] = [_guarded(bench_realtime.main, FIFO) for _ in range(realtime_runs)]
+    figures['normal'] = [_guarded(bench_realtime.main, [])]
+    if profile_seconds:
+        figures['profile'] = _guarded(profile_nodes.main, ['--seconds', str(profile_seconds)])
+    return figures
 
 
-if __name__ == '__main__':
+def _guarded(benchmark, argv):
+    """``benchmark(argv)``'s figures, or {'error': why} if it failed: the page then says so,
+    and the other benchmarks still run."""
+    try:
+        return benchmark(argv)
+    except (SystemExit, Exception) as error:  # a failed graph is a result to report
+        print(f'{benchmark.__module__} failed: {error}', flush=True)
+        return {'error': f'{benchmark.__module__} failed: {error}'}
+
+
+def conditions() -> str:
+    """The machine and what it ran with, as one line."""
+    transports = os.environ.get('FASTDDS_BUILTIN_TRANSPORTS', 'default (UDPv4 + shared memory)')
+    return (f'{os.cpu_count()} cores, {platform.platform()}, Python '
+            f'{platform.python_version()}, RMW {os.environ.get("RMW_IMPLEMENTATION", "default")}'
+            f', Fast DDS transports {transports}, discovery '
+            f'{os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "default")}')
+
+
+def _ms(value: float) -> str:
+    return f'{value:.3f} ms'
+
+
+def realtime_table(runs: list) -> list[str]:
+    """The realtime runs (with the experiment recording) as a Markdown table."""
+    lines = ['| run | load before | policy (plant) | answered | p99 latency | p99 period error '
+             '| skipped | twins | CPU/tick plant | controller | experiment | total | total / raw '
+             'ping-pong side | controller / raw ping-pong side | all targets |',
+             '|' + ' --- |' * 15]
+    for i, run in enumerate(runs, 1):
+        loop, cpu = run['recording']['loop'], run['recording']['cpu']
+
+        def us(role, cpu=cpu):
+            return f'{cpu[role]:.0f} us' if role in cpu else '-'
+
+        lines.append(
+            f'| {i} | {run["load_before"]} | {run["recording"]["policies"].get("plant", "?")} '
+            f'| {100 * loop["answered"]:.3f} % | {_ms(loop["latency_p99_ms"])} '
+            f'| {_ms(loop["period_error_p99_ms"])} | {100 * loop["skipped_fraction"]:.3f} % '
+            f'| {"met" if run["recording"]["twins_met"] else "NOT met"} | {us("plant")} '
+            f'| {us("controller")} | {us("experiment")} | {us("total")} '
+            f'| {cpu.get("total_ratio", float("nan")):.2f} '
+            f'| {cpu.get("controller_ratio", float("nan")):.2f} '
+            f'| {"met" if run["met"] else "NOT met"} |')
+    return lines
+
+
+def floor_lines(runs: list) -> list[str]:
+    """Each realtime run's own ping-pong, both forms."""
+    return [f'- run {i}: message objects {run["floor"]["waitset"][0]:.0f} round trips/s, '
+            f'{run["floor"]["waitset"][1]:.0f} us CPU per side; raw CDR '
+            f'{run["floor"]["raw"][0]:.0f} round trips/s, {run["floor"]["raw"][1]:.0f} us CPU '
+            f'per side' for i, run in enumerate(runs, 1)]
+
+
+def alone_lines(runs: list) -> list[str]:
+    lines = []
+    for i, run in enumerate(runs, 1):
+        if 'alone' not in run:
+            continue
+        loop, cpu = run['alone']['loop'], run['alone']['cpu']
+        lines.append(f'- run {i}, plant + controller alone: {100 * loop["answered"]:.3f} % '
+                     f'answered, p99 latency {_ms(loop["latency_p99_ms"])}, p99 period error '
+                     f'{_ms(loop["period_error_p99_ms"])}; CPU per tick plant '
+                     f'{cpu.get("plant", float("nan")):.0f} us, controller '
+                     f'{cpu.get("controller", float("nan")):.0f} us')
+    return lines
+
+
+def lockstep_lines(lock: dict) -> list[str]:
+    if 'error' in lock:
+        return [f'- {lock["error"]}']
+    return [f'- load {lock["load"]}; plant + controller alone: {lock["alone"]:.0f} ticks/s = '
+            f'{lock["alone"] / lock["floor"]["waitset"]:.2f} x the ping-pong with message '
+            f'objects (target >= 0.8)',
+            f'- with the experiment recording: {lock["recorded"]:.0f} ticks/s as recorded = '
+            f'{lock["recorded"] / lock["floor"]["waitset"]:.2f} x; {lock["real_time"]:.2f} x '
+            'real time']
+
+
+def graph_block(figures: dict) -> list[str]:
+    pp = figures['pingpong']
+    lines = ['### Ping-pong floor (bench/pingpong.py, this run, load '
+             f'{figures["pingpong_load"]})', '',
+             '| style | round trips/s | CPU per round trip, one side |', '| --- | --- | --- |']
+    lines += [f'| {style} | {rate:.0f} | {cpu:.0f} us |' for style, (rate, cpu) in pp.items()]
+    lines += ['', '### Lockstep (bench/bench_lockstep.py, SCHED_FIFO 10)', '',
+              *lockstep_lines(figures['lockstep'])]
+    for key, label in (('fifo', 'SCHED_FIFO 10 (as tools/launch_graph.py and the README\'s '
+                        'commands start plant and controller)'),
+                       ('normal', 'normal priority (the nodes\' default)')):
+        failed = [run['error'] for run in figures[key] if 'error' in run]
+        runs = [run for run in figures[key] if 'error' not in run]
+        lines += ['', f'### Real time with the experiment recording, {label}', '',
+                  *realtime_table(runs), '', *floor_lines(runs), *alone_lines(runs),
+                  *(f'- a run failed: {error}' for error in failed)]
+    fifo = figures['fifo']
+    lines += ['', f'Targets in all of {len(fifo)} consecutive SCHED_FIFO runs: '
+              + ('**met**' if fifo and all(run.get('met') for run in fifo) else '**not met**')
+              + '. Targets (issue 21): answered >= 99.9 %, p99 latency <= 1 ms, p99 period '
+              'error <= 0.5 ms, skipped <= 0.1 %, every trial within Ts 2 ms, OS 0.2 pp, Fmax '
+              '0.5 % of its batch twin, CPU per tick (plant + controller + experiment) <= 450 '
+              'us, controller <= 1.3 x the raw ping-pong\'s CPU per side.']
+    if figures.get('profile'):
+        profile = figures['profile']
+        lines += ['', '### Where a tick goes (one realtime run recording)', '',
+                  *([f'- {profile["error"]}'] if 'error' in profile else profile)]
+    return lines
+
+
+def write_block(lines: list[str], page: Path = PAGE) -> None:
+    """Replace what is between the markers of ``page`` with ``lines``; a page (or markers) not
+    there yet gets them, and no text outside them is touched."""
+    block = '\n'.join([BEGIN, *lines, END])
+    text = page.read_text() if page.exists() else ''
+    if BEGIN in text and END in text.split(BEGIN, 1)[1]:
+        before, rest = text.split(BEGIN, 1)
+        after = rest.split(END, 1)[1]
+        text = before + block + after
+    else:
+        text = text + ('\n' if text and not text.endswith('\n') else '') + block + '\n'
+    page.parent.mkdir(parents=True, exist_ok=True)
+    page.write_text(text)
+
+
+def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--graphs', action='store_true', help='also the node-graph benchmarks')
-    parser.add_argument('--normal-priority', action='store_true',
-                        help='graphs: plant and controller at the nodes\' default priority')
-    options = parser.parse_args()
-    bench_plant()
-    bench_batch()
-    bench_controller()
+    parser.add_argument('--realtime-runs', type=int, default=3,
+                        help='graphs: consecutive SCHED_FIFO runs of bench_realtime.py')
+    parser.add_argument('--profile', type=float, default=4.0, metavar='SECONDS',
+                        help='graphs: plant time per trial of the instrumented run '
+                             '(bench/profile_nodes.py; 0: none)')
+    parser.add_argument('--no-page', action='store_true', help='print only; leave the page')
+    options = parser.parse_args(argv)
+    started = datetime.datetime.now(datetime.UTC)
+    load_before = ' '.join(f'{value:.2f}' for value in os.getloadavg())
+    compute = []
+    bench_plant(compute)
+    bench_batch(compute)
+    bench_controller(compute)
+    lines = [f'_Written by `make bench` (bench/run_all.py) on {started:%Y-%m-%d %H:%M} UTC; '
+             f'load average (1, 5, 15 min) {load_before} at its start. Every figure below is '
+             'from that one run: do not edit by hand, the next run replaces it._', '',
+             f'Conditions: {conditions()}.', '', '### Compute', '',
+             *(f'- {line}' for line in compute)]
     if options.graphs:
-        bench_graphs(options.normal_priority)
+        lines += ['', *graph_block(bench_graphs(options.realtime_runs, options.profile))]
+    if not options.no_page:
+        write_block(lines)
+        print(f'written: {PAGE}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

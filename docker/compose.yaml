@@ -4,8 +4,9 @@
 #   docker compose -f docker/compose.yaml up --build --abort-on-container-exit \
 #       --exit-code-from experiment
 # The same nodes, parameters and files as src/pneu_bringup/launch/rig.launch.xml, which runs
-# them in one container (the image's default command); tests/test_launch.py checks that the two
-# agree. The experiment starts once the plant is healthy, i.e. active (docker/healthcheck.sh).
+# them in one container (the image's default command); compose cannot read the launch file, so
+# tests/test_launch.py proves that the two agree. The experiment starts once the plant is
+# healthy, i.e. active (docker/healthcheck.sh).
 #
 # Real-time scheduling of the plant (clock_mode:=realtime), the container side: add to the
 # plant service
@@ -63,9 +64,11 @@ services:
         condition: service_healthy
       controller:
         condition: service_started
+    # The launch file's defaults, written out (compose cannot read it); duration is
+    # pneu_analysis.design.DEFAULT_DURATION. tests/test_launch.py keeps them equal.
     command: ["ros2", "run", "pneu_experiment", "experiment", "--ros-args",
               "-p", "rig:=emulator", "-p", "design:=full_factorial",
-              "-p", "results_dir:=/results", "-p", "duration:=8.0"]
+              "-p", "results_dir:=/results", "-p", "duration:=8.0", "-p", "confirm:=false"]
     volumes:
       - ../results:/results
 

@@ -5,7 +5,7 @@
 # It asks the node itself (ros2 lifecycle get, service lifecycle/get_state), without the ros2
 # daemon, so a probe never leaves a daemon behind and sees the node as soon as it is discovered.
 set -eo pipefail
-source /opt/ros/jazzy/setup.bash
+source "$ROS_SETUP"
 source /ws/install/setup.bash
 state=$(timeout 10 ros2 lifecycle get --no-daemon --spin-time 2 "${1:-/plant}")
 [[ $state == active* ]]

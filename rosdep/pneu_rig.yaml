@@ -55,3 +55,26 @@ python3-statsmodels-pip:
   ubuntu:
     pip:
       packages: [statsmodels]
+# The sweeps (pneu_offline.sweep): Dask's distributed scheduler (it pulls in dask), SALib's
+# Saltelli sample and Sobol indices, and pyarrow, the Parquet writer of the dataset.
+python3-distributed-pip:
+  debian:
+    pip:
+      packages: [distributed]
+  ubuntu:
+    pip:
+      packages: [distributed]
+python3-pyarrow-pip:
+  debian:
+    pip:
+      packages: [pyarrow]
+  ubuntu:
+    pip:
+      packages: [pyarrow]
+python3-salib-pip:
+  debian:
+    pip:
+      packages: [SALib]
+  ubuntu:
+    pip:
+      packages: [SALib]

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from pneu_analysis import analyze, explain
+from pneu_analysis import analysis, analyze, explain
 from pneu_analysis.design import paper_factors
 from pneu_analysis.trials import read_trials
 from pneu_plant.params import PlantParams
@@ -34,7 +34,7 @@ SQUARE = [9 * a + 3 * b + (a + b) % 3 + 1 for a in range(3) for b in range(3)]
 
 @pytest.fixture(scope='module')
 def comparison():
-    return analyze.analyse(RIG, paper_factors(), [], PAPER)['comparison']
+    return analysis.analyse(RIG, paper_factors(), [], PAPER)['comparison']
 
 
 def spans(table, response, unit):
@@ -75,7 +75,7 @@ def test_each_verdict_is_explained_with_the_data_s_numbers(comparison):
 def test_the_explanation_follows_the_data():
     """The same rig with Ts set by the load instead: the verdict and its numbers change."""
     rig = RIG.assign(Ts=0.5 + 0.3 * RIG['m'] + 0.001 * RIG['d'])
-    first = analyze.analyse(rig, paper_factors(), [], PAPER)['comparison']['conclusions'][0]
+    first = analysis.analyse(rig, paper_factors(), [], PAPER)['comparison']['conclusions'][0]
     assert first['holds_on_rig'] is True
     assert first['explanation'].startswith('Rig: holds. Table 4: holds. Ts: on the rig m ')
     assert f'Level means on the rig: {spans(rig, "Ts", "s")}' in first['explanation']

@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 from rclpy.serialization import serialize_message
 
+import pneu_recording as recording
 from pneu_analysis import analyze, report
 from pneu_contract import messages
-from pneu_recording import recording
 
 TICK_NS = 1_000_000
 START_NS = 7 * TICK_NS

@@ -25,7 +25,6 @@ CASES = [
         "column 'Fmax', row 6: 'x' is not a number", id='non-numeric'),
     pytest.param(lambda t: t.assign(Ts=[None if i == 2 else v for i, v in enumerate(t['Ts'])]),
                  "column 'Ts', row 4: empty or NaN", id='nan'),
-    pytest.param(lambda t: t.assign(d=0.025), "factor 'd' has a single level", id='one-level'),
     pytest.param(lambda t: t.astype({'Ts': object}).assign(
         Ts=['inf' if i == 3 else v for i, v in enumerate(t['Ts'])]),
         "column 'Ts', row 5: 'inf' is not a finite number", id='inf'),
@@ -67,8 +66,9 @@ CASES = [
     pytest.param(lambda t: t.assign(status='failed: plant rejected the factors'),
                  'no trial with status ok to analyse (27 excluded)', id='all-failed'),
 ]
-# A table too small for a model is not bad input: it loses that model only
-# (tests/test_statistics.py, test_a_design_too_small_for_a_model_loses_that_model_only).
+# A table too small for a model, or with a factor at one level, is not bad input: it loses that
+# model or that factor only (src/pneu_analysis/test/test_statistics.py,
+# test_a_design_too_small_for_a_model_loses_that_model_only; test_small_designs.py).
 
 
 @pytest.mark.parametrize('change, needle', CASES)

@@ -25,7 +25,8 @@ from pneu_analysis.design import paper_factors
 from pneu_contract import messages
 from pneu_contract.contract import PAPER_VALVE, ValveRange
 from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
-from pneu_offline import batch, calibrate, closed_loop
+from pneu_offline import batch, closed_loop
+from pneu_offline import calibration as calibrate
 from pneu_plant import plant_node
 from pneu_plant.model import Plant, PlantParams
 from pneu_recording import recording
@@ -376,7 +377,8 @@ BAD_CASES = [
                  ['fit one of them at a time'], id='coupled-pair'),
     pytest.param('dead_zone', ['--free', 'viscous_friction,sonic_conductance'],
                  ['trial 1 (trial_01.mcap): the model cannot follow it:', 'noise scales',
-                  'above --max-residual 10'], id='model-cannot-follow'),
+                  'above --max-residual 10'], id='model-cannot-follow',
+                 marks=pytest.mark.slow),  # the whole fit, its global stage included
     pytest.param('long_stroke', ['--free', 'viscous_friction'],
                  ["trial 1 (trial_01.mcap): the recorded position spans", "beyond the model's "
                   "stroke [0, 0.2] m"], id='beyond-the-stroke'),

@@ -1,7 +1,9 @@
 """The controller node over real topics, in-process: every state gets exactly one answer with its
-stamp, bad input leads to a centred valve or a rejected setpoint, the FIS output is mapped onto
-the valve's own voltage range, and best-effort (sensor-data) publishers of the rig's streams are
-matched by every subscriber of the controller and the plant."""
+stamp, whatever its layout (the raw-CDR templates or another, deserialized), bad input leads to
+a centred valve or a rejected setpoint, the FIS output is mapped onto the valve's own voltage
+range, /diagnostics carry the CPU time per answered state, and best-effort (sensor-data)
+publishers of the rig's streams are matched by every subscriber of the controller and the
+plant."""
 
 import math
 import time
@@ -103,6 +105,42 @@ def test_answers_with_the_state_stamp_and_centres_on_bad_input(loop, capfd):
     loop.set_point(math.nan)
     assert loop.spin_until(lambda: loop.controller.setpoint is None)
     assert loop.send_state(6_000_000, 0.0)[1] == 2.5
+
+
+def _state(stamp_ns, position, layout):
+    message, _, _ = messages.state_messages(stamp_ns, position, 0.0, 1e5, 1e5, 0.0)
+    if layout == 'no-velocity':  # the driver double's, a template too
+        message.velocity = []
+    elif layout == 'second-joint':  # no template: deserialized
+        message.name = ['rod', contract.JOINT_NAME]
+        message.position = [0.3, position]
+        message.velocity = message.effort = []
+    return message
+
+
+@pytest.mark.parametrize('layout', ['plant', 'no-velocity', 'second-joint'])
+def test_every_state_layout_gets_the_same_answer(loop, layout):
+    loop.set_point(0.1)
+    assert loop.spin_until(lambda: loop.controller.setpoint == 0.1)
+    count = len(loop.answers)
+    loop.state.publish(_state(2_000_000, 0.04, layout))
+    assert loop.spin_until(lambda: len(loop.answers) > count)
+    expected = FuzzyPD.default().step(0.04, 0.1, math.nan)  # the default valve is the FIS's
+    assert loop.answers[-1][:2] == (2_000_000, pytest.approx(expected, abs=1e-12))
+
+
+def test_diagnostics_carry_the_cpu_per_answered_state(loop):
+    statuses = []
+    loop.probe.create_subscription(
+        messages.DiagnosticArray, messages.DIAGNOSTICS_TOPIC,
+        lambda m: statuses.extend(messages.diagnostics_values(m)), 10)
+    for k in range(1, 21):
+        loop.send_state(k * 1_000_000, 0.0)
+    assert loop.spin_until(lambda: any(s[3].get('states answered', '0') != '0'
+                                       for s in statuses), timeout=5.0)
+    name, level, _, values = next(s for s in statuses if s[3]['states answered'] != '0')
+    assert name == 'pneu_fuzzy_controller: controller' and level == 'ok'
+    assert float(values[contract.DIAG_CPU_PER_TICK]) > 0.0
 
 
 @pytest.mark.parametrize('outside', [0.5, -0.01], ids=['beyond-the-stroke', 'negative'])

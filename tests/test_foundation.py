@@ -21,7 +21,7 @@ CORE_MODULES = (
     'pneu_plant.params', 'pneu_plant.kernel', 'pneu_plant.model',
     'pneu_fuzzy_controller.fis', 'pneu_fuzzy_controller.fuzzy_pd',
     'pneu_analysis.design', 'pneu_analysis.metrics', 'pneu_offline.closed_loop',
-    'pneu_analysis.trials', 'pneu_analysis.stats', 'pneu_recording.recording',
+    'pneu_analysis.trials', 'pneu_analysis.stats', 'pneu_recording',
     'pneu_analysis.report', 'pneu_analysis.analyze', 'pneu_offline.batch',
     'pneu_experiment.provenance', 'pneu_experiment.trial_record', 'pneu_analysis.explain',
     'pneu_analysis.confirmation', 'pneu_offline.calibrate', 'pneu_contract.driver_checks',

@@ -19,12 +19,12 @@ from launch_graph import ros2_run, stop
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
+import pneu_recording as recording
 from pneu_analysis import analyze
 from pneu_analysis.design import Design
 from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
 from pneu_offline.batch import run_design
 from pneu_plant.model import PlantParams
-from pneu_recording import recording
 
 pytestmark = pytest.mark.graph
 DURATION = 1.0  # [s] of plant time per trial

@@ -17,8 +17,8 @@ import pytest
 from graph_tools import LOOSE_LOOP_LIMITS, experiment, read_until
 from launch_graph import ros2_run, stop
 
+import pneu_recording as recording
 from pneu_analysis import analyze
-from pneu_recording import recording
 
 pytestmark = pytest.mark.graph
 DURATION = 1.5  # [s]: the trial below settles in about 0.45 s

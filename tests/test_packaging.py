@@ -41,15 +41,18 @@ CONTAINER_PYTHON = {**default_environment(), 'python_version': '3.12',
 # Third-party import name -> (rosdep key, PyPI distribution). A new import needs a row here, a
 # manifest entry, and (if the container does not have it) a pin in docker/requirements.txt.
 PYTHON_IMPORTS = {
+    'distributed': ('python3-distributed-pip', 'distributed'),
     'matplotlib': ('python3-matplotlib', 'matplotlib'),
     'mcap': ('python3-mcap-pip', 'mcap'),
     'mcap_ros2': ('python3-mcap-ros2-support-pip', 'mcap-ros2-support'),
     'numba': ('python3-numba-pip', 'numba'),
     'numpy': ('python3-numpy', 'numpy'),
     'pandas': ('python3-pandas', 'pandas'),
+    'pyarrow': ('python3-pyarrow-pip', 'pyarrow'),
     'pyDOE3': ('python3-pydoe3-pip', 'pyDOE3'),
     'pytest': ('python3-pytest', 'pytest'),
     'scipy': ('python3-scipy', 'scipy'),
+    'SALib': ('python3-salib-pip', 'SALib'),
     'skfuzzy': ('python3-scikit-fuzzy-pip', 'scikit-fuzzy'),
     'statsmodels': ('python3-statsmodels-pip', 'statsmodels'),
     'yaml': ('python3-yaml', 'PyYAML'),
@@ -167,8 +170,10 @@ def pins(path: Path) -> dict:
 
 
 def apt_install_names() -> list:
-    """Every package the Dockerfile's `apt-get install` commands name."""
-    text = DOCKERFILE.replace('\\\n', ' ')
+    """Every package the `apt-get install` commands of the Dockerfile's noble stage (deps-ros)
+    name."""
+    stage = DOCKERFILE.split(' AS deps-ros\n', 1)[1].split('\nFROM ', 1)[0]
+    text = stage.replace('\\\n', ' ')
     names = []
     for command in re.findall(r'apt-get install ([^&\n]*)', text):
         names += [token for token in command.split() if not token.startswith('-')]

@@ -20,7 +20,7 @@ from graph_tools import (
 from launch_graph import ros2_run, stop
 from std_srvs.srv import Trigger
 
-from pneu_recording import recording
+import pneu_recording as recording
 
 pytestmark = pytest.mark.graph
 DURATION = 1.5  # [s]

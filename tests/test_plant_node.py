@@ -29,6 +29,7 @@ from pneu_plant.plant_node import (
     MAX_CATCH_UP_TICKS,
     TICK_NS,
     PlantNode,
+    latency_summary,
     make_loop,
     spin_once,
 )
@@ -252,7 +253,7 @@ def test_watchdog_centres_the_valve_and_recovers(rig, capfd):
     assert rig.drive(3.0, 0.05, lambda: rig.plant.voltage == 3.0 and not rig.plant.gate.tripped)
     assert 'valid valve commands are back' in capfd.readouterr().err
     # Latency is measured from the stamp each command answers.
-    assert 'commands' in rig.plant.latency_summary()
+    assert 'commands' in latency_summary(rig.plant)
 
 
 def _answering(voltage, name=contract.VALVE_NAME, offset_ns=0):
@@ -422,6 +423,7 @@ def test_diagnostics_at_1_hz_with_rate_watchdog_latency_and_command_counts(rig):
         assert set(contract.DIAGNOSTIC_KEYS) <= set(values)
         assert float(values[contract.DIAG_RATE]) > 0.0
         assert values[contract.DIAG_WATCHDOG] == 'ok' and values[contract.DIAG_TRIPS] == '0'
+        assert float(values[contract.DIAG_CPU_PER_TICK]) > 0.0  # this process's, per tick
     assert any(contract.DIAG_LATENCY_P99 in status[4] for status in rig.statuses)
     total = {key: sum(int(status[4][key]) for status in rig.statuses)
              for key in (contract.DIAG_CLAMPED, contract.DIAG_INVALID)}
@@ -479,7 +481,7 @@ def test_lockstep_ticks_once_per_valid_answer_with_one_stamp_everywhere(lockstep
     last = rig.stamps.index(50 * TICK_NS)  # effort = the pneumatic force A (P1 - P2)
     assert rig.forces[last] == pytest.approx(area * (y[2] - y[3]), rel=1e-12)
     assert rig.forces[last] > 0.0
-    assert 'lockstep: 50 ticks' in rig.plant.latency_summary()
+    assert 'lockstep: 50 ticks' in latency_summary(rig.plant)
 
 
 def test_lockstep_republishes_an_unanswered_state_after_the_timeout(lockstep):

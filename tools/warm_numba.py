@@ -25,13 +25,14 @@ import numpy as np
 from numba.core.registry import CPUDispatcher
 
 MODULES = ('pneu_plant.kernel', 'pneu_fuzzy_controller.fuzzy_pd', 'pneu_offline.closed_loop',
-           'pneu_offline.calibrate')
+           'pneu_offline.calibration.replay')
 
 
 def exercise():
     """Call every compiled function through the API the nodes and the batch path use."""
     from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
-    from pneu_offline import calibrate, closed_loop
+    from pneu_offline import closed_loop
+    from pneu_offline.calibration import replay
     from pneu_plant.model import Plant, PlantParams
 
     params = PlantParams.default()
@@ -44,8 +45,8 @@ def exercise():
     controller.step(0.0, 0.1, 1e-3)
     controller.infer(np.zeros(2), np.zeros(2))
     closed_loop.simulate(params, controller, 0.1, 0.01)
-    calibrate._replay_many(np.array([params.kernel_array()]), np.array([plant.initial_state()]),
-                           np.full((1, 3), 3.0), np.array([3]), np.empty((1, 4, 5)))
+    replay._replay_many(np.array([params.kernel_array()]), np.array([plant.initial_state()]),
+                        np.full((1, 3), 3.0), np.array([3]), np.empty((1, 4, 5)))
 
 
 def cached_functions():
@@ -84,6 +85,10 @@ def problems(verify):
     return result
 
 
+def _no_cached_overload(*_args, **_kwargs):
+    return None  # a cache miss
+
+
 def main(argv):
     verify = argv == ['--verify']
     if argv and not verify:
@@ -92,6 +97,9 @@ def main(argv):
     if not verify:
         for _, _, dispatcher in cached_functions():
             dispatcher._cache.flush()  # empty the index: every function compiles once
+            # and is compiled here even if another process (a node of a concurrent run) saved
+            # it since the flush: a caller loaded from the cache leaves its callees uncompiled.
+            dispatcher._cache.load_overload = _no_cached_overload
     exercise()
     issues = problems(verify)
     for issue in issues:

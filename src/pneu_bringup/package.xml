@@ -12,6 +12,7 @@
   <exec_depend>pneu_plant</exec_depend>
   <exec_depend>pneu_fuzzy_controller</exec_depend>
   <exec_depend>pneu_experiment</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>launch_xml</exec_depend>
   <exec_depend>ros2launch</exec_depend>

@@ -9,6 +9,7 @@
 
   <!-- Every key is a Jazzy package or a rosdep key resolving on noble (docker/upstream_keys.yaml)
        or ours (rosdep/pneu_rig.yaml); tests/test_packaging.py checks the imports against them. -->
+  <exec_depend>pneu_runtime</exec_depend>
   <exec_depend>pneu_contract</exec_depend>
   <exec_depend>pneu_plant</exec_depend>
   <exec_depend>pneu_fuzzy_controller</exec_depend>
@@ -20,6 +21,9 @@
   <exec_depend>python3-pandas</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>
+  <exec_depend>python3-salib-pip</exec_depend>
+  <exec_depend>python3-pyarrow-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -21,7 +21,8 @@ setup(
     entry_points={
         'console_scripts': [
             'batch = pneu_offline.batch:main',
-            'calibrate = pneu_offline.calibrate:main',
+            'sweep = pneu_offline.sweep.cli:main',
+            'calibrate = pneu_offline.calibration.cli:main',
         ],
     },
 )

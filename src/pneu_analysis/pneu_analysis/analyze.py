@@ -30,7 +30,9 @@ optimum (``pneu_analysis.confirmation``) with the surfaces' predictions.
 Writes ``DIR/analysis.json``, ``DIR/report.html`` and ``DIR/figures/*.png`` (and
 ``DIR/trials_replayed.csv`` for a replay) and prints a short summary. Bad input: a message naming
 the file, row/column and problem, exit status 2, and nothing in DIR touched (everything is written
-to a temporary folder first).
+to a temporary folder first). A DIR that a running experiment holds (``pneu_runtime.results_lock``)
+is refused the same way, naming the holder; the experiment's own analysis of its folder is not.
+The analysis itself is ``pneu_analysis.analysis``; this module reads the inputs and writes DIR.
 """
 
 from __future__ import annotations
@@ -48,24 +50,15 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from pneu_analysis import confirmation, explain, report, stats
-from pneu_analysis.design import (
-    DEFAULT_SETPOINT,
-    config_path,
-    load_design,
-    paper_factors,
-    read_factors,
-)
-from pneu_analysis.metrics import RESPONSES, UNITS, step_metrics
-from pneu_analysis.trials import (
-    LOOP_QUALITY,
-    TrialsError,
-    columns,
-    level_problem,
-    read_trials,
-    trial_status,
-)
-from pneu_recording import recording
+import pneu_recording as recording
+from pneu_analysis import confirmation, desirability, report
+from pneu_analysis.analysis import analyse, model_step, replay
+from pneu_analysis.design import config_path, load_design, paper_factors, read_factors
+from pneu_analysis.jsonsafe import json_safe
+from pneu_analysis.metrics import RESPONSES
+from pneu_analysis.trials import LOOP_QUALITY, TrialsError, columns, read_trials
+from pneu_runtime.results_lock import FolderInUseError, refuse_if_held
+from pneu_runtime.status import ExitStatus
 
 EXAMPLES = """examples:
   ros2 run pneu_analysis analyze --table results/trials.csv --mcap results/mcap \\
@@ -77,58 +70,30 @@ EXAMPLES = """examples:
       --plant-params src/pneu_plant/config/default.yaml --out results/batch
 """
 
-def replay(recordings, factor_names, levels=None) -> tuple[pd.DataFrame, dict, list]:
-    """Trials from replayed MCAP trial files (metrics recomputed from the recorded arrays).
-
-    ``recordings``: ``recording.read_trials``'s readable [(path, metadata, arrays)]; ``levels``:
-    factor -> the design's levels (``design_levels``), or None. Returns (table, {trial: {file,
-    setpoint [m], arrays}}, problems [(path, reason)]): a file whose ``trial`` metadata lacks
-    the trial number, the setpoint or a factor, or whose factors are not levels of the design
-    (e.g. a confirmation run recorded beside the design's trials), is a problem, not a trial.
-    A trial's status is ``ok``/``not_settled`` from its metrics, unless its record says it
-    failed. The same trial number in two files is an error naming both.
-    """
-    rows, trials, problems = [], {}, []
-    for path, metadata, arrays in recordings:
-        missing = [k for k in ('trial', 'setpoint', *factor_names) if k not in metadata]
-        if missing:
-            problems.append((path, f'its trial metadata lacks {missing} (has {sorted(metadata)})'))
-            continue
-        try:
-            trial = int(metadata['trial'])
-            setpoint = float(metadata['setpoint'])
-            factors = {f: float(metadata[f]) for f in factor_names}
-            metrics = step_metrics(arrays['t'], arrays['x'], arrays['force'], setpoint,
-                                   arrays['x'][0])
-        except ValueError as error:
-            problems.append((path, f'cannot be replayed: {error}'))
-            continue
-        off_design = [problem for problem in (level_problem(f, v, levels[f])
-                                              for f, v in factors.items()) if problem] \
-            if levels is not None else []
-        if off_design:
-            problems.append((path, f'not a run of the design: {off_design[0]}'))
-            continue
-        if trial in trials:
-            raise TrialsError(f'trial {trial} is recorded twice: {trials[trial]["file"]} and '
-                              f'{path}')
-        # A failure the experiment recorded (e.g. 'failed: loop ...' of a realtime trial whose
-        # loop broke its limits) stands: the metrics alone would call the trial ok.
-        recorded = str(metadata.get('status', '')).strip()
-        status = recorded if recorded.startswith('failed') else trial_status(metrics)
-        rows.append({'trial': trial, **factors, **metrics, 'status': status})
-        trials[trial] = {'file': str(path), 'setpoint': setpoint, 'arrays': arrays}
-    table = pd.DataFrame(rows, columns=columns(factor_names)).sort_values('trial')
-    return table, trials, problems
-
-
 GOAL_KEYS = {'goal', 'low', 'high', 'target', 'weight', 'importance'}
 PAPER_FACTORS = ('m', 'Ps', 'd')  # the factor columns of the packaged Table 4
 
 
 def read_goals(path) -> dict:
-    """Desirability goals from a YAML file (see the module docstring); ValueError naming the
-    file and the response when one is not understood or not well posed (``stats.check_goal``)."""
+    """Desirability goals from a YAML file (see the module docstring).
+
+    Parameters
+    ----------
+    path : path-like
+        The goals file: response -> a kind, or a mapping with ``goal`` and some of ``low``,
+        ``high``, ``target``, ``weight``, ``importance``.
+
+    Returns
+    -------
+    dict
+        Response -> goal (the file's; ``desirability.complete_goals`` fills the rest).
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the response when one is not understood or not well posed
+        (``desirability.check_goal``).
+    """
     path = Path(path)
     document = _yaml(path, 'desirability goals')
     if not isinstance(document, dict) or not document:
@@ -143,7 +108,7 @@ def read_goals(path) -> dict:
                              f'mapping with "goal" and some of {sorted(GOAL_KEYS - {"goal"})}; '
                              f'got {goal!r}')
         try:
-            stats.check_goal(response, goal)
+            desirability.check_goal(response, goal)
         except ValueError as error:
             raise ValueError(f'{path}: {error}') from None
         goals[response] = goal
@@ -158,16 +123,43 @@ def _yaml(path: Path, what: str):
 
 
 def design_levels(spec, factors) -> dict:
-    """Factor -> the values the design gives it: the factors' three levels, or those of the
-    design ``spec`` (a kind or a CSV of runs)."""
+    """The levels a design gives its factors.
+
+    Parameters
+    ----------
+    spec : str or None
+        A design kind or a CSV of runs; None: the factors' three levels.
+    factors : sequence of Factor
+        The factors.
+
+    Returns
+    -------
+    dict
+        Factor name -> its levels [actual units].
+    """
     if spec is None:
         return {f.name: (f.low, f.centre, f.high) for f in factors}
     return load_design(spec, factors).levels()
 
 
 def read_plant_params(path):
-    """The plant parameter set of a ROS 2 parameters file (imports the plant package, lazily:
-    only this option needs it)."""
+    """The plant parameter set of a ROS 2 parameters file. The plant package is imported here
+    only: no other option needs it.
+
+    Parameters
+    ----------
+    path : path-like
+        A plant parameters YAML file.
+
+    Returns
+    -------
+    PlantParams
+
+    Raises
+    ------
+    ValueError
+        Naming the file: not YAML, or a parameter the plant refuses.
+    """
     from pneu_plant.params import PlantParams
 
     try:
@@ -181,9 +173,26 @@ def read_plant_params(path):
 
 
 def read_trajectories(path) -> tuple[dict, dict]:
-    """(trajectories {trial: {t, x}}, setpoints {trial: m}) of a batch ``trajectories.npz``:
-    arrays ``trial_<n>``, their ``columns`` and the step's ``setpoint`` [m] (absent in files
-    written before it was recorded: then no setpoint is known)."""
+    """The trajectories of a batch run.
+
+    Parameters
+    ----------
+    path : path-like
+        A batch ``trajectories.npz``: arrays ``trial_<n>``, their ``columns`` and the step's
+        ``setpoint`` [m] (absent in files written before it was recorded).
+
+    Returns
+    -------
+    trajectories : dict
+        trial -> {``t`` [s], ``x`` [m]}.
+    setpoints : dict
+        trial -> setpoint [m]; {} when the file records none.
+
+    Raises
+    ------
+    ValueError
+        Naming the file when it is not a batch trajectories file.
+    """
     try:
         with np.load(path) as data:
             keys = list(data['columns'])
@@ -196,89 +205,6 @@ def read_trajectories(path) -> tuple[dict, dict]:
                          f'{error})') from None
     setpoints = {} if setpoint is None else dict.fromkeys(trajectories, setpoint)
     return trajectories, setpoints
-
-
-def model_step(trajectories, setpoints) -> tuple[float, str]:
-    """The step [m] the model's limits are computed for, and where it comes from."""
-    steps = [abs(setpoints[t] - float(trajectories[t]['x'][0])) for t in setpoints
-             if t in trajectories]
-    if steps:
-        return float(np.median(steps)), 'the recorded setpoints and initial positions'
-    return DEFAULT_SETPOINT, f'the default step 0 -> {DEFAULT_SETPOINT:g} m (none was recorded)'
-
-
-def analyse(table: pd.DataFrame, factors, excluded, paper_table=None, goals=None, plant=None,
-            step=(DEFAULT_SETPOINT, 'the default step'), confirmation_record=None) -> dict:
-    """Everything ``analysis.json`` holds (plus the fitted models, for the figures).
-
-    ``excluded``: [{trial, file, reason, ...}] of the trials left out; ``plant``: a plant
-    parameter set for the model's part of the comparison; ``step``: (size [m], its source).
-    """
-    names = [f.name for f in factors]
-    responses = [r for r in RESPONSES if r in table.columns]
-    result = {'n_trials': int(len(table)),
-              'excluded_trials': list(excluded),
-              'factors': [{'name': f.name, 'unit': f.unit, 'levels': [f.low, f.centre, f.high]}
-                          for f in factors],
-              'units': {r: UNITS[r] for r in RESPONSES},
-              'anova_main_effects': {}, 'rsm': {}, 'optimum': None, 'comparison': None,
-              'confirmation': None, 'skipped': {}}
-
-    def skip(response, reason):
-        result['skipped'][response] = reason
-        warnings.warn(reason, stacklevel=3)
-
-    for response in responses:
-        if table[response].nunique() < 2:
-            skip(response, f'{response} is the same in every trial: no ANOVA or RSM for it')
-            continue
-        try:  # a design too small for a model loses that model, not the whole analysis
-            result['anova_main_effects'][response] = stats.anova_main_effects(table, names,
-                                                                              response)
-        except ValueError as error:
-            skip(response, f'no ANOVA: {error}')
-            continue
-        try:
-            result['rsm'][response] = stats.response_surface(table, factors, response)
-        except ValueError as error:
-            skip(response, f'no response surface: {error}')
-    if result['rsm']:
-        if goals is not None and set(goals) - set(result['rsm']):
-            raise stats.GoalsError(f'desirability goals for '
-                                   f'{sorted(set(goals) - set(result["rsm"]))}: no response '
-                                   'surface was fitted for them')
-        result['optimum'] = stats.desirability_optimum(result['rsm'], table, factors, goals)
-        for warning in result['optimum']['warnings']:
-            warnings.warn(warning, stacklevel=2)
-    if paper_table is not None:
-        paper = {r: stats.anova_main_effects(paper_table, names, r)
-                 for r in RESPONSES if r in paper_table.columns}
-        comparison = stats.compare_with_paper(result['anova_main_effects'], paper)
-        comparison['model_step'] = {'size': step[0], 'source': step[1]}
-        result['comparison'] = explain.explain(comparison, table, paper_table, factors, plant,
-                                               step[0])
-    if confirmation_record is not None:
-        result['confirmation'] = confirmation.compare(confirmation_record, result['rsm'],
-                                                      factors)
-        for warning in result['confirmation']['warnings']:
-            warnings.warn(f'confirmation: {warning}', stacklevel=2)
-    return result
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items() if not str(k).startswith('_')}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        return None if not math.isfinite(float(value)) else float(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, Path):
-        return str(value)
-    return value
 
 
 def _rows(table: pd.DataFrame, names) -> list[dict]:
@@ -301,7 +227,20 @@ def _rows(table: pd.DataFrame, names) -> list[dict]:
     return sorted(rows, key=lambda r: r['trial'])
 
 
-def main(args=None):
+def main(args=None) -> ExitStatus:
+    """The ``analyze`` command.
+
+    Parameters
+    ----------
+    args : list of str, optional
+        The command line (default: ``sys.argv[1:]``); see the module docstring.
+
+    Returns
+    -------
+    ExitStatus
+        ``OK``, or ``USAGE`` for bad input or an ``--out`` folder a running experiment holds
+        (one line on stderr; nothing in the folder touched).
+    """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=EXAMPLES,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--table', help='trials CSV')
@@ -324,6 +263,11 @@ def main(args=None):
     if not options.table and not options.mcap:
         parser.error('give --table, --mcap or both')
     out = Path(options.out)
+    try:  # the experiment running into this folder owns it (its own analysis is let through)
+        refuse_if_held(out, 'analyze --out')
+    except FolderInUseError as error:
+        print(error, file=sys.stderr)
+        return ExitStatus.USAGE
     try:
         with tempfile.TemporaryDirectory(prefix='.analysis-', dir=out.parent if
                                          out.parent.exists() else None) as scratch:
@@ -336,10 +280,10 @@ def main(args=None):
                     shutil.move(str(Path(scratch) / item), str(out / item))
     except (TrialsError, ValueError, OSError, KeyError) as error:
         print(f'analyze: {error}', file=sys.stderr)
-        return 2
+        return ExitStatus.USAGE
     print(summary(result))
     print(f'analysis written to {out}/analysis.json and {out}/report.html')
-    return 0
+    return ExitStatus.OK
 
 
 def _analyse_into(options, scratch: Path) -> tuple[dict, pd.DataFrame]:
@@ -387,13 +331,14 @@ def _analyse_into(options, scratch: Path) -> tuple[dict, pd.DataFrame]:
     try:
         result = analyse(table, factors, excluded, paper_table, goals, plant,
                          model_step(trajectories, setpoints), record)
-    except stats.GoalsError as error:  # goals that the data make ill posed
+    except desirability.GoalsError as error:  # goals that the data make ill posed
         raise ValueError(f'{options.goals}: {error}' if options.goals else str(error)) from None
     result['recording_problems'] = [{'file': p, 'reason': r} for p, r in problems]
     result['trials'] = _rows(pd.concat([table, excluded_rows], ignore_index=True), names)
     result['loop_quality_columns'] = [c for c in LOOP_QUALITY if c in table.columns]
     (scratch / 'figures').mkdir()
-    figures = report.surface_figures(result['rsm'], factors, scratch / 'figures')
+    figures = report.surface_figures(result['rsm'], result['_modelled'],
+                                     scratch / 'figures')
     plotted = [r for r in RESPONSES if r in table.columns and table[r].notna().any()]
     if plotted:  # level means need no model: shown even where the ANOVA was skipped
         figures.append(report.main_effects_figure(table, factors, plotted, scratch / 'figures'))
@@ -403,8 +348,8 @@ def _analyse_into(options, scratch: Path) -> tuple[dict, pd.DataFrame]:
                                     'title': report.step_title(trajectories, setpoints)}
         figures.append(report.step_response_figure(trajectories, setpoints,
                                                    scratch / 'figures'))
-    (scratch / 'analysis.json').write_text(json.dumps(_jsonable(result), indent=1))
-    report.write_html(scratch / 'report.html', _jsonable(result), figures)
+    (scratch / 'analysis.json').write_text(json.dumps(json_safe(result), indent=1))
+    report.write_html(scratch / 'report.html', json_safe(result), figures)
     return result, table
 
 
@@ -426,6 +371,19 @@ def _replay_into(specs, names, levels, table_path) -> tuple[dict, list]:
 
 
 def summary(result: dict) -> str:
+    """The lines ``analyze`` prints.
+
+    Parameters
+    ----------
+    result : dict
+        An ``analysis.analyse`` result (with ``recording_problems``).
+
+    Returns
+    -------
+    str
+        Trials analysed and excluded, the recordings not used, %C and R-sq per response, the
+        verdict on each of the paper's conclusions, the optimum and the confirmation run.
+    """
     lines = [f'{result["n_trials"]} trials analysed, {len(result["excluded_trials"])} excluded']
     for entry in result['excluded_trials']:
         lines.append(f'  excluded: trial {entry["trial"] if entry["trial"] is not None else "?"}'

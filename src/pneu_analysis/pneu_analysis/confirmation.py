@@ -23,8 +23,23 @@ from pneu_analysis.metrics import RESPONSES, impossible
 
 
 def optimum_factors(analysis_path) -> dict[str, float]:
-    """The desirability optimum's factor values in actual units, {name: value}, from an
-    ``analysis.json``; ValueError naming the file when it has none (e.g. no surface was fitted)."""
+    """The desirability optimum's factor values, from an analysis.
+
+    Parameters
+    ----------
+    analysis_path : path-like
+        An ``analysis.json``.
+
+    Returns
+    -------
+    dict of str to float
+        Factor name -> value [actual units].
+
+    Raises
+    ------
+    ValueError
+        Naming the file when it has no optimum (e.g. no surface was fitted) or is not JSON.
+    """
     path = Path(analysis_path)
     analysis = _json(path)
     optimum = analysis.get('optimum') if isinstance(analysis, dict) else None
@@ -35,8 +50,26 @@ def optimum_factors(analysis_path) -> dict[str, float]:
 
 
 def read_confirmation(path, factor_names) -> dict:
-    """A confirmation record (see the module docstring), validated; ValueError naming the file
-    and the entry that is wrong."""
+    """A confirmation record (see the module docstring), validated.
+
+    Parameters
+    ----------
+    path : path-like
+        The record's JSON file.
+    factor_names : sequence of str
+        The factors it must give, exactly.
+
+    Returns
+    -------
+    dict
+        ``trial`` (int), ``factors`` (name -> value [actual units]), ``status`` (str),
+        ``measured`` (response -> value in its unit, or None) and ``file`` (str, ``path``).
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the entry that is wrong.
+    """
     path = Path(path)
     record = _json(path)
     keys = {'trial', 'factors', 'status', 'measured'}
@@ -51,7 +84,7 @@ def read_confirmation(path, factor_names) -> dict:
         raise ValueError(f'{path}: factors must give exactly {list(factor_names)}, got '
                          f'{factors!r}')
     for name, value in factors.items():
-        if not _finite(value):
+        if not _is_finite_number(value):
             raise ValueError(f'{path}: factors.{name} = {value!r} must be a finite number')
     if not isinstance(record['status'], str):
         raise ValueError(f'{path}: status = {record["status"]!r} must be a string')
@@ -60,7 +93,7 @@ def read_confirmation(path, factor_names) -> dict:
         raise ValueError(f'{path}: measured must map responses ({list(RESPONSES)}) to numbers, '
                          f'got {measured!r}')
     for response, value in measured.items():
-        if value is not None and not _finite(value):
+        if value is not None and not _is_finite_number(value):
             raise ValueError(f'{path}: measured.{response} = {value!r} must be a finite number '
                              'or null')
         if value is not None and impossible(response, value):
@@ -69,9 +102,27 @@ def read_confirmation(path, factor_names) -> dict:
 
 
 def compare(record: dict, surfaces: dict, factors) -> dict:
-    """Predicted (the fitted surface at exactly the record's factors, as the optimum's
-    prediction is computed), its 95 % prediction interval and the measured value per response
-    with a surface; ``inside_interval`` is None where nothing was measured."""
+    """The confirmation run's measured responses against the surfaces' predictions.
+
+    Parameters
+    ----------
+    record : dict
+        ``read_confirmation``'s record.
+    surfaces : dict
+        Response -> ``stats.response_surface`` result.
+    factors : sequence of Factor
+        The factors the surfaces were fitted in (the record's other factors are not used).
+
+    Returns
+    -------
+    dict
+        ``file``, ``trial``, ``status`` and ``factors`` (the record's); ``responses``: per
+        response with a surface, ``predicted`` (the surface at exactly the record's factors, as
+        the optimum's prediction is computed), ``prediction_interval_95`` ([low, high]),
+        ``measured`` and ``inside_interval`` (bool, None where nothing was measured); and
+        ``warnings`` (list of str: an impossible prediction, a measured response without a
+        surface, factors outside the design's range, a status not ``ok``).
+    """
     point = stats.coded_point(factors, record['factors'])
     outside = [f.name for f, coded in zip(factors, point.values(), strict=True)
                if abs(coded) > 1.0 + 1e-9]  # coded_point keeps the factors' order
@@ -98,7 +149,8 @@ def compare(record: dict, surfaces: dict, factors) -> dict:
             'factors': dict(record['factors']), 'responses': responses, 'warnings': warnings}
 
 
-def _finite(value) -> bool:
+def _is_finite_number(value) -> bool:
+    """A JSON number (not a bool) that is finite."""
     return (not isinstance(value, bool) and isinstance(value, (int, float))
             and math.isfinite(value))
 

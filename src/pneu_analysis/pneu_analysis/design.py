@@ -46,21 +46,59 @@ class Factor:
                              f'{self.low}, {self.centre}, {self.high}')
 
     def actual(self, coded):
-        """Actual level(s) [unit] for coded level(s)."""
+        """Actual level(s) of coded level(s).
+
+        Parameters
+        ----------
+        coded : float or array_like
+            Coded levels (-1/0/+1 = low/centre/high; beyond +-1 the outer slope).
+
+        Returns
+        -------
+        ndarray
+            The levels in the factor's ``unit``.
+        """
         coded = np.asarray(coded, dtype=float)
         return np.where(coded < 0.0, self.centre + coded * (self.centre - self.low),
                         self.centre + coded * (self.high - self.centre))
 
     def coded(self, actual):
-        """Coded level(s) for actual level(s) [unit] (inverse of ``actual``)."""
+        """Coded level(s) of actual level(s) (inverse of ``actual``).
+
+        Parameters
+        ----------
+        actual : float or array_like
+            Levels in the factor's ``unit``.
+
+        Returns
+        -------
+        ndarray
+            The coded levels.
+        """
         actual = np.asarray(actual, dtype=float)
         return np.where(actual < self.centre, (actual - self.centre) / (self.centre - self.low),
                         (actual - self.centre) / (self.high - self.centre))
 
 
 def read_factors(path) -> tuple[Factor, ...]:
-    """Factors from a YAML file: ``factors: [{name, parameter, unit, levels: [lo, c, hi],
-    to_si}]``."""
+    """Factors from a YAML file.
+
+    Parameters
+    ----------
+    path : path-like
+        ``factors: [{name, parameter, unit, levels: [low, centre, high], to_si}]``
+        (``to_si`` optional, default 1).
+
+    Returns
+    -------
+    tuple of Factor
+        In the file's order.
+
+    Raises
+    ------
+    ValueError
+        Naming the file: not YAML, an entry incomplete, levels out of order, names repeated.
+    """
     path = Path(path)
     try:
         document = yaml.safe_load(path.read_text())
@@ -83,7 +121,13 @@ def read_factors(path) -> tuple[Factor, ...]:
 
 
 def paper_factors() -> tuple[Factor, ...]:
-    """The paper's Table 3: load m [kg], supply pressure Ps [MPa gauge], bore d [m]."""
+    """The paper's Table 3 factors.
+
+    Returns
+    -------
+    tuple of Factor
+        Load ``m`` [kg], supply pressure ``Ps`` [MPa gauge], bore ``d`` [m].
+    """
     return read_factors(config_path('factors.yaml'))
 
 
@@ -96,7 +140,20 @@ class Design:
 
     @classmethod
     def from_coded(cls, factors, coded: np.ndarray) -> Design:
-        """A design from a coded matrix (one column per factor, in ``factors`` order)."""
+        """A design from a coded matrix.
+
+        Parameters
+        ----------
+        factors : sequence of Factor
+            The factors, in the matrix's column order.
+        coded : array_like
+            One row per run, one column per factor, coded levels.
+
+        Returns
+        -------
+        Design
+            Trials numbered from 1 in row order.
+        """
         coded = np.asarray(coded, dtype=float)
         columns = {f.name: f.actual(coded[:, i]) for i, f in enumerate(factors)}
         runs = pd.DataFrame({'trial': np.arange(1, coded.shape[0] + 1), **columns})
@@ -104,10 +161,28 @@ class Design:
 
     @classmethod
     def generate(cls, kind: str, factors=None, center_points: int = 3) -> Design:
-        """A standard design by name (``KINDS``), from pyDOE3.
+        """A standard design by name, from pyDOE3.
 
         ``full_factorial`` is the 3^k in the paper's Table 4 order: the first factor varies
-        slowest, the last fastest. The response-surface designs get ``center_points`` centre runs.
+        slowest, the last fastest.
+
+        Parameters
+        ----------
+        kind : str
+            One of ``KINDS``.
+        factors : sequence of Factor, optional
+            Default: the paper's.
+        center_points : int, optional
+            Centre runs of the response-surface designs.
+
+        Returns
+        -------
+        Design
+
+        Raises
+        ------
+        ValueError
+            For an unknown kind, naming the kinds.
         """
         factors = tuple(factors or paper_factors())
         k = len(factors)
@@ -126,14 +201,37 @@ class Design:
 
     @classmethod
     def paper_full_factorial(cls) -> Design:
-        """The paper's 27-run design (Table 4)."""
+        """The paper's design.
+
+        Returns
+        -------
+        Design
+            The 27 runs of Table 4, in its order.
+        """
         return cls.generate('full_factorial', paper_factors())
 
     @classmethod
     def from_csv(cls, path, factors=None) -> Design:
-        """A user's design: CSV with ``trial`` (optional; whole numbers >= 1, each once) and a
-        column per factor in *actual units* (``m`` [kg], ``Ps`` [MPa], ``d`` [m] for the paper's
-        factors), not level codes. ValueError naming the file, row and column otherwise."""
+        """A user's design from a CSV file.
+
+        Parameters
+        ----------
+        path : path-like
+            Columns ``trial`` (optional; whole numbers >= 1, each once) and one per factor in
+            *actual units* (``m`` [kg], ``Ps`` [MPa], ``d`` [m] for the paper's factors), not
+            level codes.
+        factors : sequence of Factor, optional
+            Default: the paper's.
+
+        Returns
+        -------
+        Design
+
+        Raises
+        ------
+        ValueError
+            Naming the file, row and column.
+        """
         path = Path(path)
         factors = tuple(factors or paper_factors())
         units = ', '.join(f'{f.name} [{f.unit}]' for f in factors)
@@ -167,26 +265,73 @@ class Design:
         return cls(factors, runs)
 
     def to_csv(self, path) -> None:
-        """Write the design (actual units) as CSV."""
+        """Write the design as CSV (``trial`` and the factors in actual units).
+
+        Parameters
+        ----------
+        path : path-like
+            The file written.
+        """
         self.runs.to_csv(path, index=False)
 
     def coded(self) -> pd.DataFrame:
-        """The runs in coded units (piecewise linear: -1/0/+1 = low/centre/high)."""
+        """The runs in coded units.
+
+        Returns
+        -------
+        DataFrame
+            One column per factor (piecewise linear: -1/0/+1 = low/centre/high).
+        """
         return pd.DataFrame({f.name: f.coded(self.runs[f.name]) for f in self.factors})
 
     def levels(self) -> dict:
-        """Factor name -> the distinct values the runs give it [actual units], ascending."""
+        """The levels of each factor.
+
+        Returns
+        -------
+        dict of str to list of float
+            Factor name -> the distinct values the runs give it [actual units], ascending.
+        """
         return {f.name: sorted(set(self.runs[f.name].tolist())) for f in self.factors}
 
     def factor_values(self, index: int) -> dict:
-        """Run ``index``'s factors in actual units: {name: value}."""
+        """One run's factors.
+
+        Parameters
+        ----------
+        index : int
+            The run's row (0-based), not its trial number.
+
+        Returns
+        -------
+        dict of str to float
+            Factor name -> value [actual units].
+        """
         row = self.runs.iloc[index]
         return {f.name: float(row[f.name]) for f in self.factors}
 
     def plant_params(self, base, index: int):
-        """``base`` (a ``pneu_plant`` PlantParams) with this run's factors set, converted to
-        SI. Invalid values raise ValueError naming the run. Only the emulator needs this: a
-        physical rig gets its factors from the operator."""
+        """A plant parameter set with one run's factors set. Only the emulator needs this: a
+        physical rig gets its factors from the operator.
+
+        Parameters
+        ----------
+        base : PlantParams
+            The ``pneu_plant`` parameter set the run changes.
+        index : int
+            The run's row (0-based).
+
+        Returns
+        -------
+        PlantParams
+            ``base`` with each factor's parameter set to its value converted to SI (``to_si``).
+
+        Raises
+        ------
+        ValueError
+            A factor that is not a plant parameter, or a value the plant refuses (naming the
+            run).
+        """
         row = self.runs.iloc[index]
         changes = {f.parameter: float(row[f.name]) * f.to_si for f in self.factors}
         unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(base)})
@@ -198,7 +343,18 @@ class Design:
             raise ValueError(f'design run {int(row["trial"])}: {error}') from None
 
     def all_plant_params(self, base) -> list:
-        """``plant_params`` for every run (so a bad run is found before the first trial)."""
+        """``plant_params`` for every run, so a bad run is found before the first trial.
+
+        Parameters
+        ----------
+        base : PlantParams
+            The parameter set the runs change.
+
+        Returns
+        -------
+        list of PlantParams
+            In run order.
+        """
         return [self.plant_params(base, index) for index in range(len(self.runs))]
 
 
@@ -219,12 +375,35 @@ def _trial_numbers(path, column: pd.Series) -> np.ndarray:
 
 
 def load_design(spec: str, factors=None) -> Design:
-    """A design from a kind name (``KINDS``) or a CSV path (default factors: the paper's)."""
+    """A design from a kind name or a CSV file.
+
+    Parameters
+    ----------
+    spec : str
+        One of ``KINDS``, else the path of a CSV design (``Design.from_csv``).
+    factors : sequence of Factor, optional
+        Default: the paper's.
+
+    Returns
+    -------
+    Design
+    """
     if spec in KINDS:
         return Design.generate(spec, factors)
     return Design.from_csv(spec, factors)
 
 
 def config_path(name: str) -> Path:
-    """A file of this package's ``config/``."""
+    """A file of this package's ``config/``.
+
+    Parameters
+    ----------
+    name : str
+        The file's name (``paper_table4.csv``, ``factors.yaml``, ``goals.yaml``).
+
+    Returns
+    -------
+    Path
+        Where the installed package (or the source tree) holds it.
+    """
     return config_file('pneu_analysis', __file__, name)

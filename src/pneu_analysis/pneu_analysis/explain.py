@@ -35,7 +35,20 @@ def _roles(factors) -> dict:
 
 
 def force_bound(table: pd.DataFrame, roles: dict) -> np.ndarray:
-    """A Ps [N] of each row: piston area from the bore factor, supply pressure (gauge)."""
+    """The largest force the supply can give, A Ps, per row.
+
+    Parameters
+    ----------
+    table : DataFrame
+        Rows with the bore and supply-pressure factor columns [their factor units].
+    roles : dict
+        ``load``/``pressure``/``bore`` -> the Factor that sets that plant parameter.
+
+    Returns
+    -------
+    ndarray
+        A Ps [N]: piston area from the bore, supply pressure gauge.
+    """
     bore = table[roles['bore'].name].to_numpy(dtype=float) * roles['bore'].to_si
     pressure = table[roles['pressure'].name].to_numpy(dtype=float) * roles['pressure'].to_si
     return math.pi * bore ** 2 / 4.0 * pressure
@@ -44,11 +57,25 @@ def force_bound(table: pd.DataFrame, roles: dict) -> np.ndarray:
 def fmax_rows(rig: pd.DataFrame, paper: pd.DataFrame, factors) -> tuple[list, dict]:
     """Fmax of each rig trial whose factors are a row of Table 4, against that row.
 
-    Returns (rows, agreement): rows ``{trial, paper_trial, <factors>, rig, paper, A_Ps,
-    rig_ratio, paper_ratio, paper_inconsistent}`` (``paper_inconsistent``: Table 4's force
-    exceeds A Ps, which no chamber pressure between atmosphere and supply can give), and
-    ``agreement`` {rows, median/max of |rig/paper - 1| over the consistent rows,
-    paper_inconsistent_trials}.
+    Parameters
+    ----------
+    rig, paper : DataFrame
+        The rig's trials and Table 4 (factor columns and ``Fmax`` [N]).
+    factors : sequence of Factor
+        The design's factors.
+
+    Returns
+    -------
+    rows : list of dict
+        ``trial``, ``paper_trial``, the factors [actual units], ``rig`` and ``paper`` (Fmax
+        [N]), ``A_Ps`` [N], ``rig_ratio`` and ``paper_ratio`` (Fmax / (A Ps)) and
+        ``paper_inconsistent`` (Table 4's force exceeds A Ps, which no chamber pressure between
+        atmosphere and supply can give).
+    agreement : dict
+        ``rows`` (consistent rows compared), ``median_abs_relative_difference`` and
+        ``max_abs_relative_difference`` (of |rig/paper - 1| over them; None without any) and
+        ``paper_inconsistent_trials``; or ``rows`` 0 and ``why_none`` when the design has no
+        bore or pressure factor or no Fmax.
     """
     roles = _roles(factors)
     if 'bore' not in roles or 'pressure' not in roles or 'Fmax' not in rig or 'Fmax' not in paper:
@@ -85,10 +112,9 @@ def fmax_rows(rig: pd.DataFrame, paper: pd.DataFrame, factors) -> tuple[list, di
 
 
 def limits(params, step: float) -> dict:
-    """The model's time constants and speed limits for one parameter set and a step [m].
+    """The model's time constants and speed limits for one parameter set and a step.
 
-    ``params`` is a ``pneu_plant`` PlantParams (SI; the bore-scaled ``*_at_bore`` friction and
-    valve). Each of the three times is a lower bound on the time to cover the step set by one
+    Each of the three times is a lower bound on the time to cover the step set by one
     effect alone; the largest binds, and names the regime:
 
     * viscous: the terminal velocity A Ps / f1 at which viscous friction f1 eats the largest
@@ -104,6 +130,22 @@ def limits(params, step: float) -> dict:
       order-of-magnitude limit). ``fill_time``: the same flow filling the chamber at the end of
       the step, A (l0 + step), from atmosphere to supply.
     * inertia: under the full force A Ps alone, the step takes sqrt(2 step (M+m) / (A Ps)).
+
+    Parameters
+    ----------
+    params : PlantParams
+        A ``pneu_plant`` parameter set (SI; the bore-scaled ``*_at_bore`` friction and valve).
+    step : float
+        The step [m].
+
+    Returns
+    -------
+    dict
+        ``moving_mass`` [kg], ``piston_area`` [m^2], ``viscous_friction`` [N s/m],
+        ``sonic_conductance`` [m^3/(s Pa)], ``A_Ps`` [N], ``mechanical_time_constant`` [s],
+        ``viscous_velocity`` [m/s], ``viscous_time`` [s], ``flow_velocity`` [m/s],
+        ``flow_time`` [s], ``fill_time`` [s], ``inertial_time`` [s] and ``regime``
+        (``viscous-limited``, ``flow-limited`` or ``inertia-limited``).
     """
     area, mass = params.piston_area, params.moving_mass
     friction = params.viscous_friction_at_bore
@@ -128,9 +170,30 @@ def limits(params, step: float) -> dict:
 
 
 def bores(rig: pd.DataFrame, paper, factors, plant=None, step: float = 0.1) -> list:
-    """Per bore level of the rig's trials: measured Fmax/(A Ps) and Ts ranges (rig and Table 4)
-    and, with ``plant`` (a PlantParams, the base set), ``limits`` at each design level of load
-    and supply pressure (``model.conditions``) and how often each regime binds there."""
+    """Per bore level of the rig's trials, what the measurements and the model say.
+
+    Parameters
+    ----------
+    rig : DataFrame
+        The rig's trials.
+    paper : DataFrame or None
+        Table 4.
+    factors : sequence of Factor
+        The design's factors.
+    plant : PlantParams, optional
+        The base parameter set, for the model's limits.
+    step : float, optional
+        The step [m] the limits are computed for.
+
+    Returns
+    -------
+    list of dict
+        Per bore (ascending): ``bore`` and ``unit``, ``piston_area`` [m^2], ``trials``;
+        ``rig`` and ``paper``: {``fmax_over_A_Ps``: [min, max], ``Ts``: [min, max] [s]}; with
+        ``plant``, ``model``: {``at``, ``step`` [m], ``conditions`` (``limits`` at each design
+        level of load and supply pressure), ``regimes`` (regime -> count), ``regime`` (the
+        commonest)}. Empty when the design has no bore or pressure factor.
+    """
     roles = _roles(factors)
     if 'bore' not in roles or 'pressure' not in roles:
         return []
@@ -179,7 +242,20 @@ def _model(plant, factors, roles, bore, step) -> dict:
 
 
 def level_means(table: pd.DataFrame, factor: str, response: str) -> pd.Series:
-    """Mean of ``response`` at each level of ``factor`` (ascending levels)."""
+    """The level means of a response.
+
+    Parameters
+    ----------
+    table : DataFrame
+        Trials.
+    factor, response : str
+        Column names.
+
+    Returns
+    -------
+    Series
+        Mean of ``response`` [its unit] at each level of ``factor``, levels ascending.
+    """
     return table.groupby(factor)[response].mean().sort_index()
 
 
@@ -218,7 +294,21 @@ def _holds(value) -> str:
 
 
 def itae_note(rig, paper) -> dict:
-    """Why Table 4's ITAE cannot be compared with the rig's, with the numbers."""
+    """Why Table 4's ITAE cannot be compared with the rig's, with the numbers.
+
+    Parameters
+    ----------
+    rig : DataFrame or None
+        The rig's trials (its ITAE and Ts spans are added when it has both).
+    paper : DataFrame
+        Table 4, with ``ITAE`` and ``Ts``.
+
+    Returns
+    -------
+    dict
+        ``comparable`` (False), ``reason`` (the text) and ``paper``: {``ITAE``: [min, max] (as
+        printed), ``Ts``: [min, max] [s]}.
+    """
     def ratio(series):
         low, high = float(series.min()), float(series.max())
         return low, high, (high / low if low > 0 else math.inf)
@@ -242,9 +332,28 @@ def itae_note(rig, paper) -> dict:
 
 def explain(comparison: dict, rig: pd.DataFrame, paper: pd.DataFrame, factors, plant=None,
             step: float = 0.1) -> dict:
-    """Add ``fmax_rows``, ``fmax_agreement``, ``itae``, ``bores`` and, per conclusion,
-    ``explanation`` and ``reason`` to ``comparison`` (a ``stats.compare_with_paper`` result);
-    return it."""
+    """The comparison with the paper, explained from the data at hand.
+
+    Parameters
+    ----------
+    comparison : dict
+        A ``stats.compare_with_paper`` result; completed in place.
+    rig, paper : DataFrame
+        The rig's trials and Table 4.
+    factors : sequence of Factor
+        The design's factors.
+    plant : PlantParams, optional
+        For the model's limits per bore.
+    step : float, optional
+        The step [m] those limits are computed for.
+
+    Returns
+    -------
+    dict
+        ``comparison`` with ``fmax_rows`` and ``fmax_agreement`` (``fmax_rows``), ``itae``
+        (``itae_note``, or None without ITAE and Ts in Table 4), ``bores`` (``bores``) and, in
+        each conclusion, ``explanation`` (text) and ``reason`` (one line).
+    """
     roles = _roles(factors)
     rows, agreement = fmax_rows(rig, paper, factors)
     comparison['fmax_rows'] = rows

@@ -10,7 +10,18 @@ STYLE = ('body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-
 
 
 def cell_text(value) -> str:
-    """A table cell's text: '-' for None, 5 significant digits for a float."""
+    """A table cell's text.
+
+    Parameters
+    ----------
+    value : object
+        The cell's value.
+
+    Returns
+    -------
+    str
+        '-' for None, 5 significant digits for a float, else ``str(value)``.
+    """
     if value is None:
         return '-'
     if isinstance(value, float):
@@ -44,7 +55,20 @@ def table(rows, columns, headers=None, text=cell_text) -> str:
 
 
 def page(title: str, parts) -> str:
-    """A whole HTML document: ``title`` (escaped) and the body ``parts`` (HTML, joined)."""
+    """A whole HTML document with the shared style.
+
+    Parameters
+    ----------
+    title : str
+        The page title (escaped here).
+    parts : iterable of str
+        The body, as HTML, joined as they are.
+
+    Returns
+    -------
+    str
+        The document, ending with a newline.
+    """
     return (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{html.escape(title)}'
             f'</title><style>{STYLE}</style></head><body>' + ''.join(parts)
             + '</body></html>\n')

@@ -43,7 +43,21 @@ PHYSICAL_MINIMUM = {
 
 
 def impossible(response: str, value: float) -> str | None:
-    """Why ``value`` cannot be a measured ``response`` (None when it can)."""
+    """Why a value cannot be a measured response.
+
+    Parameters
+    ----------
+    response : str
+        One of ``RESPONSES`` (any other name is never impossible).
+    value : float
+        The value, in the response's unit (``UNITS``).
+
+    Returns
+    -------
+    str or None
+        The reason (value, unit and the physics it breaks), or None when it can happen
+        (also for NaN: not measured is not impossible).
+    """
     if response not in PHYSICAL_MINIMUM or not math.isfinite(value):
         return None
     minimum, reason = PHYSICAL_MINIMUM[response]
@@ -66,7 +80,28 @@ def _checked(time, position):
 
 
 def settling_time(time, position, setpoint: float, initial: float, band: float = 0.02) -> float:
-    """Settling time [s] from the step at ``time[0]``; ``nan`` if it never settles."""
+    """Settling time: when the position enters the band around the setpoint for good.
+
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s], strictly increasing; the step is at ``time[0]``.
+    position : array_like
+        Positions [m] at those times.
+    setpoint : float
+        The step's target [m].
+    initial : float
+        Where the step started [m]; the band is ``band`` times the step made,
+        ``|setpoint - initial|``.
+    band : float, optional
+        Half-width of the band, as a fraction of the step [1].
+
+    Returns
+    -------
+    float
+        Ts [s] from ``time[0]``: 0 when the record starts inside the band, NaN when it ends
+        outside.
+    """
     time, position = _checked(time, position)
     tolerance = band * abs(setpoint - initial)
     outside = np.abs(position - setpoint) > tolerance
@@ -79,7 +114,24 @@ def settling_time(time, position, setpoint: float, initial: float, band: float =
 
 
 def overshoot(time, position, setpoint: float, initial: float) -> float:
-    """Maximum overshoot [%] of the step size."""
+    """Maximum overshoot: the largest excursion beyond the setpoint, in the step's direction.
+
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s], strictly increasing.
+    position : array_like
+        Positions [m].
+    setpoint : float
+        The step's target [m].
+    initial : float
+        Where the step started [m]; must differ from ``setpoint``.
+
+    Returns
+    -------
+    float
+        OS [%] of the step made ``|setpoint - initial|``; 0 when the setpoint is never passed.
+    """
     time, position = _checked(time, position)
     step = setpoint - initial
     if step == 0.0:
@@ -89,14 +141,43 @@ def overshoot(time, position, setpoint: float, initial: float) -> float:
 
 
 def itae(time, position, setpoint: float) -> float:
-    """Integral of time-weighted absolute error [m s^2], time measured from ``time[0]``."""
+    """Integral of time-weighted absolute error, by the trapezoidal rule.
+
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s], strictly increasing; t is measured from ``time[0]``, the step.
+    position : array_like
+        Positions [m].
+    setpoint : float
+        The step's target [m]; the error is ``setpoint - position``, so the integral depends on
+        the start only through the error the step leaves.
+
+    Returns
+    -------
+    float
+        ITAE [m s^2].
+    """
     time, position = _checked(time, position)
     elapsed = time - time[0]
     return float(trapezoid(elapsed * np.abs(setpoint - position), elapsed))
 
 
 def max_force(force, direction: float = 1.0) -> float:
-    """Largest force [N] in ``direction`` (sign of the step)."""
+    """Largest force in the step's direction.
+
+    Parameters
+    ----------
+    force : array_like
+        Pneumatic force A (P1 - P2) [N], non-empty and finite.
+    direction : float, optional
+        Its sign is the step's direction (``setpoint - initial``).
+
+    Returns
+    -------
+    float
+        Fmax [N]: the largest of ``force * sign(direction)``.
+    """
     force = np.asarray(force, dtype=float)
     if force.size == 0 or not np.all(np.isfinite(force)):
         raise ValueError('force must be a non-empty finite array')
@@ -105,7 +186,30 @@ def max_force(force, direction: float = 1.0) -> float:
 
 def step_metrics(time, position, force, setpoint: float, initial: float,
                  band: float = 0.02) -> dict:
-    """All responses of one trial: Ts, OS, ITAE, Fmax and the final error ess [m]."""
+    """All responses of one trial.
+
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s], strictly increasing; the step is at ``time[0]``.
+    position : array_like
+        Positions [m].
+    force : array_like
+        Pneumatic force [N].
+    setpoint : float
+        The step's target [m].
+    initial : float
+        Where the step started [m] (a replay passes the first recorded position).
+    band : float, optional
+        The settling band, as a fraction of the step [1].
+
+    Returns
+    -------
+    dict
+        ``Ts`` [s] (``settling_time``), ``OS`` [%] (``overshoot``), ``ITAE`` [m s^2]
+        (``itae``), ``Fmax`` [N] (``max_force``) and ``ess`` [m], the final error
+        ``|setpoint - position[-1]|``.
+    """
     time, position = _checked(time, position)
     return {
         'Ts': settling_time(time, position, setpoint, initial, band),

@@ -13,6 +13,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy import stats as scipy_stats  # noqa: E402
 
+from pneu_analysis.html import page  # noqa: E402
+from pneu_analysis.html import table as html_table  # noqa: E402
 from pneu_analysis.metrics import UNITS  # noqa: E402
 from pneu_analysis.stats import linear_coding  # noqa: E402
 
@@ -22,8 +24,23 @@ def _label(factor):
 
 
 def surface_figures(surfaces, factors, out_dir) -> list[str]:
-    """A 3D surface and a contour plot per response and factor pair, the third factor at its
-    centre (the paper's Figs. 6-9). Returns the file names."""
+    """A 3D surface and a contour plot per response and factor pair, the other factors at their
+    centre (the paper's Figs. 6-9).
+
+    Parameters
+    ----------
+    surfaces : dict
+        Response -> ``stats.response_surface`` result.
+    factors : sequence of Factor
+        The factors the surfaces were fitted in.
+    out_dir : Path
+        Where the PNG files are written.
+
+    Returns
+    -------
+    list of str
+        The file names (``surface_<response>_<a>_<b>.png``).
+    """
     names = [f'x{i}' for i in range(len(factors))]
     files = []
     for response, surface in surfaces.items():
@@ -65,7 +82,24 @@ def surface_figures(surfaces, factors, out_dir) -> list[str]:
 
 
 def main_effects_figure(table, factors, responses, out_dir) -> str:
-    """Mean response per factor level, one row per response."""
+    """Mean response per factor level, one row per response.
+
+    Parameters
+    ----------
+    table : DataFrame
+        The trials.
+    factors : sequence of Factor
+        One column of plots each.
+    responses : sequence of str
+        One row of plots each.
+    out_dir : Path
+        Where the PNG file is written.
+
+    Returns
+    -------
+    str
+        The file name, ``main_effects.png``.
+    """
     figure, axes = plt.subplots(len(responses), len(factors), figsize=(3.2 * len(factors),
                                 2.4 * len(responses)), squeeze=False, sharey='row')
     for r, response in enumerate(responses):
@@ -84,7 +118,20 @@ def main_effects_figure(table, factors, responses, out_dir) -> str:
 
 
 def residual_figures(surfaces, out_dir) -> list[str]:
-    """Residuals vs fitted and a normal probability plot per response (the RSM fit)."""
+    """Residuals vs fitted and a normal probability plot of each RSM fit.
+
+    Parameters
+    ----------
+    surfaces : dict
+        Response -> ``stats.response_surface`` result.
+    out_dir : Path
+        Where the PNG files are written.
+
+    Returns
+    -------
+    list of str
+        The file names (``residuals_<response>.png``).
+    """
     files = []
     for response, surface in surfaces.items():
         model = surface['_model']
@@ -106,7 +153,20 @@ def residual_figures(surfaces, out_dir) -> list[str]:
 
 
 def step_title(trajectories: dict, setpoints: dict) -> str:
-    """The step-response figure's title from the data: initial position -> setpoint(s) [mm]."""
+    """The step-response figure's title, from the data.
+
+    Parameters
+    ----------
+    trajectories : dict
+        trial -> {``t`` [s], ``x`` [m]}.
+    setpoints : dict
+        trial -> setpoint [m] ({} when none was recorded).
+
+    Returns
+    -------
+    str
+        The median initial position -> the setpoints, in mm.
+    """
     start = np.median([float(np.asarray(d['x'])[0]) for d in trajectories.values()])
     targets = sorted(set(setpoints.values()))
     if not targets:
@@ -116,8 +176,23 @@ def step_title(trajectories: dict, setpoints: dict) -> str:
 
 
 def step_response_figure(trajectories: dict, setpoints: dict, out_dir) -> str:
-    """Step responses of all trials overlaid (the paper's Fig. 5), each setpoint [m] of
-    ``setpoints`` ({trial: m}; empty when none was recorded) dashed with its +-2 % band."""
+    """Step responses of all trials overlaid (the paper's Fig. 5), each setpoint dashed with
+    its +-2 % band.
+
+    Parameters
+    ----------
+    trajectories : dict
+        trial -> {``t`` [s], ``x`` [m]}.
+    setpoints : dict
+        trial -> setpoint [m] ({} when none was recorded: no setpoint drawn).
+    out_dir : Path
+        Where the PNG file is written.
+
+    Returns
+    -------
+    str
+        The file name, ``step_responses.png``.
+    """
     figure, axis = plt.subplots(figsize=(9, 4.5))
     for trial, data in sorted(trajectories.items()):
         axis.plot(data['t'], np.asarray(data['x']) * 1e3, lw=0.8, label=f'trial {trial}')
@@ -156,10 +231,7 @@ def _percent(fraction) -> str:
 
 
 def _table_html(rows, columns, headers=None) -> str:
-    head = ''.join(f'<th>{html.escape(h)}</th>' for h in (headers or columns))
-    body = ''.join('<tr>' + ''.join(f'<td>{html.escape(_text(row.get(c)))}</td>'
-                                    for c in columns) + '</tr>' for row in rows)
-    return f'<table><tr>{head}</tr>{body}</table>'
+    return html_table(rows, columns, headers, text=_text)
 
 
 def _verdict(holds) -> str:
@@ -171,13 +243,18 @@ def _warnings_html(items) -> str:
 
 
 def write_html(path, analysis: dict, figures: list[str]) -> None:
-    """The report: summary, trials, tables, the comparison with the paper and the figures (PNG
-    files beside it in figures/). ``analysis`` is the JSON form (None for what is missing)."""
-    parts = ['<!DOCTYPE html><html><head><meta charset="utf-8"><title>pneu-rig analysis</title>',
-             '<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-'
-             'collapse:collapse;margin:8px 0}td,th{border:1px solid #bbb;padding:2px 6px;'
-             'text-align:right}img{max-width:100%}.warning{color:#a00}</style></head><body>',
-             '<h1>Servo-pneumatic rig: RSM and ANOVA</h1>',
+    """The report: summary, trials, tables, the comparison with the paper and the figures.
+
+    Parameters
+    ----------
+    path : Path
+        The HTML file written.
+    analysis : dict
+        The analysis in its JSON form (``json_safe``; None for what is missing).
+    figures : list of str
+        PNG file names in ``figures/`` beside ``path``.
+    """
+    parts = ['<h1>Servo-pneumatic rig: RSM and ANOVA</h1>',
              f'<p>Trials analysed: {analysis["n_trials"]}; excluded: '
              f'{len(analysis["excluded_trials"])}.</p>']
     if analysis['excluded_trials']:
@@ -236,8 +313,7 @@ def write_html(path, analysis: dict, figures: list[str]) -> None:
     if analysis.get('step_responses'):
         parts.append(f'<p>{html.escape(analysis["step_responses"]["title"])}</p>')
     parts += [f'<p><img src="figures/{name}" alt="{name}"></p>' for name in figures]
-    parts.append('</body></html>')
-    path.write_text('\n'.join(parts))
+    path.write_text(page('pneu-rig analysis', parts))
 
 
 MODEL_UNITS = {'bore': 'm', 'moving_mass': 'kg', 'viscous_friction': 'N s/m',

@@ -9,7 +9,8 @@
   Response Surface Design" reports it. Coding is Minitab's linear one from each factor's low and
   high level, so the equation in uncoded units is the same model; for m (3/5/10 kg) the centre
   level codes to -0.43, not 0.
-* ``desirability_optimum``: Derringer-Suich composite desirability over the fitted surfaces.
+* ``coded_point`` and ``predict``: a surface's prediction, with its interval, at a point (the
+  desirability optimum over the surfaces is in ``desirability``).
 * ``compare_with_paper``: contributions side by side and a verdict on each of the paper's three
   conclusions.
 """
@@ -22,12 +23,9 @@ import math
 import numpy as np
 import pandas as pd
 import statsmodels.formula.api as smf
-from scipy.optimize import minimize
 from scipy.stats import f as f_distribution
 from statsmodels.stats.anova import anova_lm
 from statsmodels.stats.outliers_influence import OLSInfluence, variance_inflation_factor
-
-from pneu_analysis.metrics import impossible
 
 PAPER_CONCLUSIONS = (
     ('i', 'The external load contributes most to settling time.', 'Ts', ('m',)),
@@ -38,18 +36,48 @@ PAPER_CONCLUSIONS = (
 )
 
 
-def _safe(names):
-    """Formula-safe column names (a factor called C would clash with patsy's C())."""
+def formula_names(names) -> dict:
+    """The names the models use for the factors (a factor called C would clash with patsy's
+    C()).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The factor names.
+
+    Returns
+    -------
+    dict of str to str
+        Factor name -> ``x0``, ``x1``, ... in ``names`` order.
+    """
     return {name: f'x{i}' for i, name in enumerate(names)}
 
 
 def anova_main_effects(table: pd.DataFrame, factor_names, response: str) -> dict:
     """Main-effects ANOVA with categorical factors (the paper's Tables 5-8).
 
-    Returns ``{'rows': [{source, df, ss, ms, f, p, contribution_pct}], 'r_squared'}`` with
-    sources the factors, ``error`` and ``total``.
+    Parameters
+    ----------
+    table : DataFrame
+        The trials: the factor columns and ``response``.
+    factor_names : sequence of str
+        The factors, each taken as categorical.
+    response : str
+        The response column.
+
+    Returns
+    -------
+    dict
+        ``rows``: one {``source``, ``df``, ``ss``, ``ms``, ``f``, ``p``, ``contribution_pct``}
+        per factor, then ``error`` and ``total`` (SS in the response's unit squared, %C in %;
+        None where undefined); ``r_squared`` [1].
+
+    Raises
+    ------
+    ValueError
+        Too few runs for an error estimate, or confounded factors (naming the response).
     """
-    names = _safe(factor_names)
+    names = formula_names(factor_names)
     data = table[[*factor_names, response]].rename(columns={**names, response: 'y'})
     model_df = sum(int(table[f].nunique()) - 1 for f in factor_names)
     if len(data) <= model_df + 1:
@@ -82,12 +110,33 @@ def _num(value):
 
 
 def linear_coding(factor):
-    """(centre, half range) of Minitab's coding: coded = (x - centre) / half range."""
+    """Minitab's linear coding of a factor: coded = (x - centre) / half range.
+
+    Parameters
+    ----------
+    factor : Factor
+
+    Returns
+    -------
+    centre, half_range : float
+        (low + high) / 2 and (high - low) / 2 [the factor's unit].
+    """
     return (factor.low + factor.high) / 2.0, (factor.high - factor.low) / 2.0
 
 
 def quadratic_terms(names):
-    """Patsy terms of the full quadratic model in ``names``, grouped as Minitab groups them."""
+    """The terms of the full quadratic model, grouped as Minitab groups them.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Formula-safe factor names.
+
+    Returns
+    -------
+    dict of str to list of str
+        ``Linear``, ``Square`` and ``2-Way Interaction`` -> their patsy terms.
+    """
     return {
         'Linear': list(names),
         'Square': [f'I({n} ** 2)' for n in names],
@@ -111,8 +160,34 @@ def _fit(data, terms):
 
 
 def response_surface(table: pd.DataFrame, factors, response: str) -> dict:
-    """Full second-order RSM in coded units (see module docstring)."""
-    names = _safe([f.name for f in factors])
+    """Full second-order RSM in coded units (see the module docstring).
+
+    Parameters
+    ----------
+    table : DataFrame
+        The trials: factor columns [actual units] and ``response``.
+    factors : sequence of Factor
+        The factors of the model (each with at least two levels in ``table``).
+    response : str
+        The response column.
+
+    Returns
+    -------
+    dict
+        ``coding`` (factor -> {``centre``, ``half_range``}), ``coefficients`` ([{``term``,
+        ``coef``, ``se``, ``t``, ``p``, ``vif``}], coded units), ``anova`` ([{``source``,
+        ``df``, ``ss``, ``ms``, ``f``, ``p``}]: model, term groups and terms, error, lack of fit
+        and pure error where there are replicates, total), ``summary`` ({``S``, ``r_squared``,
+        ``r_squared_adj``, ``r_squared_pred``, ``press``}), ``equation_uncoded`` (str),
+        ``stationary_point`` ({``kind``, ``eigenvalues``, and unless singular ``coded``,
+        ``actual``, ``predicted``, ``inside_design``}) and ``_model`` (the statsmodels fit).
+
+    Raises
+    ------
+    ValueError
+        Too few runs for the model with an error estimate, or confounded terms.
+    """
+    names = formula_names([f.name for f in factors])
     coded = pd.DataFrame({names[f.name]: (table[f.name] - linear_coding(f)[0])
                           / linear_coding(f)[1] for f in factors})
     coded['y'] = table[response].to_numpy(dtype=float)
@@ -221,113 +296,42 @@ def _canonical(model, names, factors):
             'inside_design': bool(np.all(np.abs(point) <= 1.0))}
 
 
-def quadratic_row(point, exog_names, names) -> np.ndarray:
-    """The model-matrix row of a coded point for terms named as ``quadratic_terms`` names them
-    (evaluated directly: the optimiser calls this thousands of times, patsy is too slow)."""
-    values = dict(zip(names, point, strict=True))
-    row = np.empty(len(exog_names))
-    for i, term in enumerate(exog_names):
-        if term == 'Intercept':
-            row[i] = 1.0
-        elif term.startswith('I('):
-            row[i] = values[term[2:].split(' ')[0]] ** 2
-        elif ':' in term:
-            a, b = term.split(':')
-            row[i] = values[a] * values[b]
-        else:
-            row[i] = values[term]
-    return row
-
-
-DEFAULT_GOALS = {'Ts': 'minimize', 'OS': 'minimize', 'ITAE': 'minimize', 'Fmax': 'maximize'}
-GOALS = ('minimize', 'maximize', 'target')
-
-
-class GoalsError(ValueError):
-    """Desirability goals that are not well posed (the message names the response)."""
-
-
-def check_goal(response: str, goal: dict) -> None:
-    """Reject a desirability goal that is not well posed (GoalsError naming the response).
-
-    The given ones of ``low``, ``high``, ``target``, ``weight`` and ``importance`` must be finite
-    numbers with ``low < high``, ``low < target < high`` (a target on a bound would divide by
-    zero, one outside makes every value on that side fully desirable), and ``weight`` and
-    ``importance`` positive; ``target`` belongs to target goals only.
-    """
-    kind = goal.get('goal')
-    if kind not in GOALS:
-        raise GoalsError(f'{response}: goal {kind!r} must be minimize, maximize or target')
-    for key in ('low', 'high', 'target', 'weight', 'importance'):
-        if key not in goal:
-            continue
-        value = goal[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value):
-            raise GoalsError(f'{response}: {key} = {value!r} must be a finite number')
-        if key in ('weight', 'importance') and value <= 0:
-            raise GoalsError(f'{response}: {key} = {value!r} must be positive')
-    if 'target' in goal and kind != 'target':
-        raise GoalsError(f'{response}: a {kind} goal takes no target (got target = '
-                         f'{goal["target"]!r})')
-    low, high = goal.get('low', -math.inf), goal.get('high', math.inf)
-    if not low < high:
-        raise GoalsError(f'{response}: desirability needs low < high, got low = {low!r}, '
-                         f'high = {high!r}')
-    if 'target' in goal and not low < goal['target'] < high:
-        raise GoalsError(f'{response}: the target must lie strictly between low and high, got '
-                         f'low = {low!r}, target = {goal["target"]!r}, high = {high!r}')
-
-
-def desirability(value: float, goal: dict) -> float:
-    """Derringer-Suich desirability d in [0, 1] of one predicted ``value`` for a complete goal
-    (``goal``, ``low``, ``high``, ``target``, ``weight``)."""
-    kind, low, high, weight = goal['goal'], goal['low'], goal['high'], goal['weight']
-    if kind == 'minimize':
-        ratio = (high - value) / (high - low)
-    elif kind == 'maximize':
-        ratio = (value - low) / (high - low)
-    else:
-        target = goal['target']
-        ratio = ((value - low) / (target - low) if value <= target
-                 else (high - value) / (high - target))
-    return float(np.clip(ratio, 0.0, 1.0) ** weight)
-
-
-def complete_goals(goals, surfaces, table) -> dict:
-    """Goals with every key set (bounds default to the observed range of the response), each
-    checked with ``check_goal``."""
-    goals = {r: dict(g) if isinstance(g, dict) else {'goal': g}
-             for r, g in (goals or {r: g for r, g in DEFAULT_GOALS.items()
-                                    if r in surfaces}).items()}
-    for response, goal in goals.items():
-        check_goal(response, goal)
-        observed = table[response].to_numpy(dtype=float)
-        goal.setdefault('low', float(np.min(observed)))
-        goal.setdefault('high', float(np.max(observed)))
-        if goal['goal'] == 'target':
-            goal.setdefault('target', (goal['low'] + goal['high']) / 2.0)
-        goal.setdefault('weight', 1.0)
-        goal.setdefault('importance', 1.0)
-        try:
-            check_goal(response, goal)
-        except ValueError as error:
-            raise GoalsError(f'{error} (a bound not given is the observed range, '
-                             f'{np.min(observed):.4g} to {np.max(observed):.4g})') from None
-    return goals
-
-
 def coded_point(factors, actual: dict) -> dict:
-    """Coded levels (Minitab's linear coding, as the surfaces are fitted) of actual factor values,
-    keyed by the formula-safe names the surfaces use."""
-    names = _safe([f.name for f in factors])
+    """Coded levels of actual factor values, as the surfaces are fitted (Minitab's coding).
+
+    Parameters
+    ----------
+    factors : sequence of Factor
+        The factors of the surfaces, in their order.
+    actual : dict
+        Factor name -> value [actual units] (other names are ignored).
+
+    Returns
+    -------
+    dict of str to float
+        Formula-safe name (``x0``, ``x1``, ... in ``factors`` order) -> coded level.
+    """
+    names = formula_names([f.name for f in factors])
     return {names[f.name]: (float(actual[f.name]) - linear_coding(f)[0]) / linear_coding(f)[1]
             for f in factors}
 
 
 def predict(surface: dict, coded: dict) -> dict:
-    """A fitted surface's prediction at one coded point (``coded_point``): ``predicted`` and the
-    95 % ``prediction_interval_95`` [lo, hi] of a single new observation."""
+    """A fitted surface's prediction at one coded point.
+
+    Parameters
+    ----------
+    surface : dict
+        A ``response_surface`` result.
+    coded : dict
+        ``coded_point``'s coded levels.
+
+    Returns
+    -------
+    dict
+        ``predicted`` and ``prediction_interval_95`` ([low, high] of a single new observation,
+        95 %), both in the response's unit.
+    """
     frame = pd.DataFrame([coded])
     summary = surface['_model'].get_prediction(frame).summary_frame(alpha=0.05)
     return {'predicted': float(summary['mean'].iloc[0]),
@@ -335,63 +339,19 @@ def predict(surface: dict, coded: dict) -> dict:
                                        float(summary['obs_ci_upper'].iloc[0])]}
 
 
-def desirability_optimum(surfaces: dict, table: pd.DataFrame, factors, goals=None,
-                         starts: int = 20, seed: int = 0) -> dict:
-    """Derringer-Suich optimum over the coded box [-1, 1]^k.
-
-    ``goals``: response -> {goal: minimize|maximize|target, low, high, target, weight,
-    importance}; bounds default to the observed range (``complete_goals``). The composite is
-    D = (prod d_i ^ importance_i) ^ (1 / sum importance_i). Multi-start L-BFGS-B from the 3^k
-    grid and ``starts`` random points. ``warnings`` lists every predicted response that cannot
-    happen (``metrics.impossible``): the surface is extrapolating there.
-    """
-    goals = complete_goals(goals, surfaces, table)
-    names = list(_safe([f.name for f in factors]).values())
-    importance = sum(g['importance'] for g in goals.values())
-
-    models = {r: (surfaces[r]['_model'].model.exog_names,
-                  surfaces[r]['_model'].params.to_numpy()) for r in goals}
-
-    def composite(point):
-        total = 0.0
-        for response, goal in goals.items():
-            exog_names, params = models[response]
-            d = desirability(float(quadratic_row(point, exog_names, names) @ params), goal)
-            if d <= 0.0:
-                return 0.0
-            total += goal['importance'] * math.log(d)
-        return math.exp(total / importance)
-
-    rng = np.random.default_rng(seed)
-    k = len(factors)
-    candidates = [np.array(p, dtype=float) for p in itertools.product((-1.0, 0.0, 1.0), repeat=k)]
-    candidates += list(rng.uniform(-1.0, 1.0, size=(starts, k)))
-    best = max(candidates, key=composite)
-    for start in sorted(candidates, key=composite, reverse=True)[:starts]:
-        result = minimize(lambda p: -composite(p), start, method='L-BFGS-B',
-                          bounds=[(-1.0, 1.0)] * k)
-        if -result.fun > composite(best):
-            best = result.x
-    coded = dict(zip(names, best, strict=True))
-    predictions, warnings = {}, []
-    for response, goal in goals.items():
-        prediction = predict(surfaces[response], coded)
-        predictions[response] = {**prediction,
-                                 'desirability': desirability(prediction['predicted'], goal),
-                                 'goal': goal}
-        reason = impossible(response, prediction['predicted'])
-        if reason:
-            warnings.append(f'the optimum predicts {reason}; the surface extrapolates there, so '
-                            'this optimum cannot be trusted')
-    return {'coded': dict(zip([f.name for f in factors], best.tolist(), strict=True)),
-            'actual': {f.name: float(linear_coding(f)[0] + c * linear_coding(f)[1])
-                       for f, c in zip(factors, best, strict=True)},
-            'responses': predictions, 'composite_desirability': composite(best),
-            'warnings': warnings}
-
-
 def contributions(anova: dict) -> dict:
-    """%C per factor (no error/total) from an ``anova_main_effects`` result."""
+    """The contributions of the factors in an ANOVA.
+
+    Parameters
+    ----------
+    anova : dict
+        An ``anova_main_effects`` result.
+
+    Returns
+    -------
+    dict of str to float
+        Factor -> %C [%] (no error or total row).
+    """
     return {row['source']: row['contribution_pct'] for row in anova['rows']
             if row['source'] not in ('error', 'total')}
 
@@ -399,8 +359,21 @@ def contributions(anova: dict) -> dict:
 def compare_with_paper(ours: dict, paper: dict) -> dict:
     """Side by side per response and a verdict on each conclusion of the paper.
 
-    ``ours`` and ``paper``: response -> ``anova_main_effects`` result. A verdict is None where
-    the response it needs was not analysed (e.g. a design too small for the ANOVA).
+    A verdict is None where the response it needs was not analysed (e.g. a design too small
+    for the ANOVA) or where the factor it names was not varied (one level).
+
+    Parameters
+    ----------
+    ours, paper : dict
+        Response -> ``anova_main_effects`` result, of the rig and of Table 4.
+
+    Returns
+    -------
+    dict
+        ``responses``: per response in both, {``contribution_pct``, ``ranking``, ``dominant``},
+        each {``rig``, ``paper``}; ``conclusions``: per conclusion of the paper, {``conclusion``
+        (i, ii, iii), ``text``, ``responses``, ``dominant_factor`` ({``rig``, ``paper``}),
+        ``holds_on_rig``, ``holds_in_paper_table4`` (bool or None)}.
     """
     rig_shares = {r: contributions(a) for r, a in ours.items()}
     paper_shares = {r: contributions(a) for r, a in paper.items()}
@@ -424,7 +397,9 @@ def compare_with_paper(ours: dict, paper: dict) -> dict:
     verdicts = []
     for number, text, responses, expected in PAPER_CONCLUSIONS:
         responses = (responses,) if isinstance(responses, str) else responses
-        on_rig = {r: rig_dominant[r] for r in responses if r in rig_dominant}
+        # A factor the rig did not vary (one level) cannot dominate: not tested there.
+        on_rig = {r: rig_dominant[r] for r in responses
+                  if r in rig_dominant and set(expected) <= set(rig_shares[r])}
         in_paper = {r: paper_dominant[r] for r in responses if r in paper_dominant}
         verdicts.append({'conclusion': number, 'text': text, 'responses': list(responses),
                          'dominant_factor': {'rig': on_rig, 'paper': in_paper},

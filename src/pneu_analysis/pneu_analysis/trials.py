@@ -47,12 +47,34 @@ LEVEL_TOLERANCE = 1e-6
 
 
 def columns(factor_names) -> list[str]:
-    """The table's columns for a design with these factors."""
+    """The table's columns for a design with these factors.
+
+    Parameters
+    ----------
+    factor_names : sequence of str
+        The design's factors.
+
+    Returns
+    -------
+    list of str
+        ``trial``, the factors, ``RESPONSES``, then ``EXTRA_COLUMNS``.
+    """
     return ['trial', *factor_names, *RESPONSES, *EXTRA_COLUMNS]
 
 
 def trial_status(metrics: dict) -> str:
-    """``ok`` when the trial settled, else ``not_settled``."""
+    """A finished trial's status from its metrics.
+
+    Parameters
+    ----------
+    metrics : dict
+        ``metrics.step_metrics``'s result.
+
+    Returns
+    -------
+    str
+        ``ok`` when the trial settled (Ts is a number), else ``not_settled``.
+    """
     return 'not_settled' if math.isnan(metrics['Ts']) else 'ok'
 
 
@@ -67,6 +89,13 @@ class TrialsWriter:
     (empty) in one atomic rewrite, and an unfinished last line (a crash while writing it) is
     dropped, so the next row starts on a line of its own. A file with other columns (another
     design) is refused.
+
+    Parameters
+    ----------
+    path : path-like
+        The trials CSV (created with its header if missing).
+    factor_names : sequence of str
+        The design's factors (the columns are ``columns(factor_names)``).
     """
 
     def __init__(self, path, factor_names):
@@ -133,15 +162,26 @@ class TrialsWriter:
         self._writer = csv.DictWriter(self._stream, fieldnames=self.columns)
 
     def done_trials(self) -> set[int]:
-        """Trials finished (status ``ok`` or ``not_settled``): a resumed experiment skips them and
-        runs a failed one again."""
+        """The trials finished: a resumed experiment skips them and runs a failed one again.
+
+        Returns
+        -------
+        set of int
+            The trial numbers whose status is ``ok`` or ``not_settled``.
+        """
         _, rows, _ = self._read()
         return {_trial_number(self.path, row, index)
                 for index, row in enumerate(rows) if row.get('status', '').strip() in FINISHED}
 
     def drop_failed(self) -> list[int]:
-        """Remove the rows of unfinished trials (status not ``ok``/``not_settled``) in one atomic
-        rewrite, before a resumed run appends their new rows; return their trial numbers."""
+        """Remove the rows of unfinished trials in one atomic rewrite, before a resumed run
+        appends their new rows.
+
+        Returns
+        -------
+        list of int
+            The trial numbers removed (status not ``ok``/``not_settled``).
+        """
         _, rows, _ = self._read()
         kept = [row for row in rows if row.get('status', '').strip() in FINISHED]
         dropped = [_trial_number(self.path, row, index) for index, row in enumerate(rows)
@@ -152,7 +192,13 @@ class TrialsWriter:
         return dropped
 
     def append(self, row: dict) -> None:
-        """Write one trial's row now."""
+        """Write one trial's row now (flushed and fsync'ed).
+
+        Parameters
+        ----------
+        row : dict
+            Column -> value; a missing column is empty, a NaN float is written empty.
+        """
         self._writer.writerow({k: _format(row.get(k, '')) for k in self.columns})
         self._sync()
 
@@ -161,6 +207,7 @@ class TrialsWriter:
         os.fsync(self._stream.fileno())
 
     def close(self) -> None:
+        """Close the file (every row is already on disk)."""
         self._stream.close()
 
 
@@ -211,14 +258,7 @@ def read_trials(path, factor_names, responses=RESPONSES, levels=None):
         a spreadsheet shows them.
     """
     path = Path(path)
-    try:
-        table = pd.read_csv(path, dtype=str, skip_blank_lines=False, skipinitialspace=True)
-    except UnicodeDecodeError as error:
-        raise TrialsError(f'{path}: not a text CSV file ({error.reason} at byte '
-                          f'{error.start})') from None
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as error:
-        raise TrialsError(f'{path}: cannot read: {error}') from None
-    table = table.dropna(how='all')  # blank lines; the index keeps the file's line numbers
+    table = _read_csv(path)
     expected = ['trial', *factor_names, *responses]
     missing = [c for c in expected if c not in table.columns]
     if missing:
@@ -234,7 +274,30 @@ def read_trials(path, factor_names, responses=RESPONSES, levels=None):
     if table.empty:
         raise TrialsError(f'{path}: no trial with status ok to analyse'
                           + (f' ({len(excluded)} excluded)' if len(excluded) else ''))
-    for column in expected[1:]:
+    table = _required_numbers(path, table, expected[1:], responses)
+    for column in [c for c in OPTIONAL_RANGES if c in table.columns]:
+        table = table.assign(**{column: _optional(path, table, column)})
+    if levels is not None:
+        _check_levels(path, table, levels)
+    return table.reset_index(drop=True), excluded.reset_index(drop=True)
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    """The CSV's cells as text, blank lines dropped (the index keeps the file's line numbers)."""
+    try:
+        table = pd.read_csv(path, dtype=str, skip_blank_lines=False, skipinitialspace=True)
+    except UnicodeDecodeError as error:
+        raise TrialsError(f'{path}: not a text CSV file ({error.reason} at byte '
+                          f'{error.start})') from None
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as error:
+        raise TrialsError(f'{path}: cannot read: {error}') from None
+    return table.dropna(how='all')
+
+
+def _required_numbers(path: Path, table: pd.DataFrame, required, responses) -> pd.DataFrame:
+    """``table`` with the ``required`` columns as floats: each cell a finite number, each
+    response one that can happen."""
+    for column in required:
         values = _numbers(path, table, column)
         empty = values.index[values.isna()]
         if len(empty):
@@ -246,15 +309,7 @@ def read_trials(path, factor_names, responses=RESPONSES, levels=None):
             reason = impossible(response, value)
             if reason:
                 raise TrialsError(f'{path}: column {response!r}, row {index + 2}: {reason}')
-    for column in [c for c in OPTIONAL_RANGES if c in table.columns]:
-        table = table.assign(**{column: _optional(path, table, column)})
-    if levels is not None:
-        _check_levels(path, table, levels)
-    for factor in factor_names:
-        if table[factor].nunique() < 2:
-            raise TrialsError(f'{path}: factor {factor!r} has a single level '
-                              f'({table[factor].iloc[0]:g}): its effect cannot be estimated')
-    return table.reset_index(drop=True), excluded.reset_index(drop=True)
+    return table
 
 
 def _numbers(path, table, column) -> pd.Series:
@@ -314,8 +369,23 @@ def _same(a, b) -> bool:
 
 
 def level_problem(factor: str, value: float, allowed) -> str | None:
-    """Why ``value`` is not one of the design's levels ``allowed`` of ``factor`` (None if it
-    is, within ``LEVEL_TOLERANCE``)."""
+    """Why a factor value is not one of the design's levels.
+
+    Parameters
+    ----------
+    factor : str
+        The factor, for the message.
+    value : float
+        Its value [actual units].
+    allowed : sequence of float
+        The design's levels of it [actual units].
+
+    Returns
+    -------
+    str or None
+        The reason, naming the levels; None when ``value`` is one of them within
+        ``LEVEL_TOLERANCE``.
+    """
     allowed = np.sort(np.unique(np.asarray(allowed, dtype=float)))
     if np.any(np.isclose(value, allowed, rtol=LEVEL_TOLERANCE, atol=0.0)):
         return None

@@ -7,7 +7,7 @@ import json
 import pytest
 import statsmodels.formula.api as smf
 
-from pneu_analysis import analyze, confirmation, stats
+from pneu_analysis import analysis, analyze, confirmation, stats
 from pneu_analysis.design import paper_factors
 from pneu_analysis.trials import read_trials
 
@@ -36,7 +36,7 @@ def direct_prediction(response, factors):
 
 def test_a_confirmation_is_predicted_at_exactly_its_factors(tmp_path):
     entry = confirmation.read_confirmation(record(tmp_path), NAMES)
-    result = analyze.analyse(PAPER, paper_factors(), [], confirmation_record=entry)['confirmation']
+    result = analysis.analyse(PAPER, paper_factors(), [], confirmation_record=entry)['confirmation']
     assert (result['trial'], result['status'], result['factors']) == (28, 'ok', FACTORS)
     for response, measured in MEASURED.items():
         got = result['responses'][response]

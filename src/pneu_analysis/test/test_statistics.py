@@ -10,7 +10,7 @@ import pytest
 import statsmodels.formula.api as smf
 from statsmodels.stats.anova import anova_lm
 
-from pneu_analysis import analyze, stats
+from pneu_analysis import analyze, desirability, stats
 from pneu_analysis.design import Design, paper_factors
 
 PAPER = pd.read_csv(analyze.config_path('paper_table4.csv'))
@@ -132,7 +132,7 @@ DENSE = np.array(list(itertools.product(np.linspace(-1.0, 1.0, 21), repeat=3)))
                            'weight': 0.5}}, id='weights-importance-target'),
 ])
 def test_desirability_optimum_is_inside_the_box_and_beats_the_design_points(goals):
-    optimum = stats.desirability_optimum(SURFACES, PAPER, paper_factors(), goals)
+    optimum = desirability.desirability_optimum(SURFACES, PAPER, paper_factors(), goals)
     complete = {r: v['goal'] for r, v in optimum['responses'].items()}
     coded = np.array([optimum['coded'][n] for n in NAMES])
     assert np.all(np.abs(coded) <= 1.0)
@@ -175,7 +175,7 @@ def test_desirability_optimum_is_inside_the_box_and_beats_the_design_points(goal
 ])
 def test_desirability_values_by_hand(value, goal, expected):
     """Derringer-Suich d worked out by hand (e.g. ((3 - 1.5) / (3 - 1))^2 = 0.5625)."""
-    assert stats.desirability(value, goal) == pytest.approx(expected, abs=1e-15)
+    assert desirability.desirability(value, goal) == pytest.approx(expected, abs=1e-15)
     assert derringer_suich(value, goal) == pytest.approx(expected, abs=1e-15)
 
 
@@ -367,7 +367,7 @@ def test_an_optimum_that_predicts_the_impossible_is_flagged(tmp_path, capsys):
     """Settling times lowered towards 0 s make the quadratic surface dip below zero inside the
     box; the optimum that minimizes Ts lands there, and says so."""
     table = PAPER.assign(Ts=PAPER['Ts'] - 0.68)
-    optimum = stats.desirability_optimum(
+    optimum = desirability.desirability_optimum(
         {'Ts': stats.response_surface(table, paper_factors(), 'Ts')}, table, paper_factors(),
         {'Ts': 'minimize'})
     predicted = optimum['responses']['Ts']['predicted']

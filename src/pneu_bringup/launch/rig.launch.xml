@@ -13,9 +13,11 @@
   no <lifecycle_node> XML tag (exposed later, on rolling: ros2/launch_ros#482). Pass
   autostart:=false to leave the transitions to a lifecycle manager.
 
-  Only the container has ros2 launch (it is not on PyPI): on the host, tools/launch_graph.py starts
-  the same graph; docker/compose.yaml starts the same three nodes with the same parameters in
-  three containers. tests/test_launch.py checks this file against the packages.
+  This file is the one definition of the graph and its defaults. Only the container has ros2
+  launch (it is not on PyPI): on the host, tools/launch_graph.py reads this file
+  (pneu_bringup.graph) and starts the commands it defines; docker/compose.yaml cannot read it
+  and starts the same three nodes with the same parameters in three containers, which
+  tests/test_launch.py proves, as it checks this file against the packages.
 -->
 <launch>
   <arg name="clock_mode" default="lockstep"
@@ -24,6 +26,9 @@
        description="Design kind (full_factorial, box_behnken, ...) or a CSV file of runs in actual units (trial, m [kg], Ps [MPa], d [m])"/>
   <arg name="results_dir" default="results"
        description="Folder for trials.csv, mcap/ and the analysis (relative to the working directory)"/>
+  <!-- The same as pneu_analysis.design.DEFAULT_DURATION, the one home of the trial duration: a
+       launch file holds no Python, so the value is written here too and tests/test_launch.py
+       proves the two equal. -->
   <arg name="duration" default="8.0" description="Time recorded per trial [s]"/>
   <arg name="rig" default="emulator"
        description="emulator: start the plant emulator; physical: a valve driver serves the rig's topics"/>
@@ -33,6 +38,8 @@
        description="Parameters file of the plant (the rig's constants; the experiment sets the factors)"/>
   <arg name="fis_file" default="$(find-pkg-share pneu_fuzzy_controller)/config/fuzzy_pd.fis"
        description="MATLAB .fis file of the controller's fuzzy system"/>
+  <arg name="confirm" default="false"
+       description="After the analysis, run the desirability optimum as one more trial and compare it with its prediction"/>
   <arg name="realtime_priority" default="10"
        description="SCHED_FIFO priority of plant and controller where permitted (0: off; the container needs rtprio, see the README)"/>
 
@@ -55,5 +62,6 @@
     <param name="design" value="$(var design)"/>
     <param name="results_dir" value="$(var results_dir)"/>
     <param name="duration" value="$(var duration)"/>
+    <param name="confirm" value="$(var confirm)"/>
   </node>
 </launch>

@@ -23,24 +23,19 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.qos import QoSCompatibility, qos_check_compatible
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 
 from pneu_contract import contract, messages
 from pneu_contract import driver_checks as checks
 from pneu_contract.driver_checks import Check
+from pneu_contract.driver_graph import DriverGraph
 from pneu_contract.parameters import valve_params, valve_range
 from pneu_runtime.loop import take_messages
 from pneu_runtime.params import Param, declare
 from pneu_runtime.program import NodeProgram, stop_requested
 from pneu_runtime.status import ExitStatus
 
-TYPES = {contract.STATE_TOPIC: 'sensor_msgs/msg/JointState',
-         contract.PRESSURE_TOPICS[0]: 'sensor_msgs/msg/FluidPressure',
-         contract.PRESSURE_TOPICS[1]: 'sensor_msgs/msg/FluidPressure',
-         contract.COMMAND_TOPIC: 'sensor_msgs/msg/JointState',
-         contract.DIAGNOSTICS_TOPIC: 'diagnostic_msgs/msg/DiagnosticArray'}
 POLL = 5e-4  # [s] between polls of the streams (each answers the newest state)
 LISTEN = 0.5  # [s] unanswered at first: tells lockstep from realtime
 SETTLE = 0.4  # [s] of centred valve before each drive (driver time)
@@ -177,102 +172,16 @@ class DriverChecker(Node):
     def centred(self, stamp_ns):
         return self.valve.centre
 
-    # -- the graph ----------------------------------------------------------------------------
-    def resolve(self, topic: str) -> str:
-        return self.resolve_topic_name(topic)
-
-    def others(self, infos) -> list:
-        return [i for i in infos if i.node_name != self.get_name()
-                or i.node_namespace != self.get_namespace()]
-
-    def publishers(self, topic):
-        return self.others(self.get_publishers_info_by_topic(self.resolve(topic)))
-
-    def subscribers(self, topic):
-        return self.others(self.get_subscriptions_info_by_topic(self.resolve(topic)))
-
-    def discover(self) -> bool:
-        """Wait until a driver publishes the state and takes commands."""
-        deadline = time.monotonic() + self.discovery_timeout
-        while time.monotonic() < deadline:
-            if self.publishers(contract.STATE_TOPIC) and self.subscribers(contract.COMMAND_TOPIC):
-                time.sleep(0.3)  # the rest of its endpoints
-                return True
-            self.poll(None)
-            time.sleep(0.05)
-        return False
-
-    def graph_checks(self) -> tuple[list[Check], set]:
-        """Topics present, their types and QoS, and nobody else commanding the valve; also the
-        names of the driver's nodes."""
-        found = {topic: self.publishers(topic) for topic in
-                 (contract.STATE_TOPIC, *contract.PRESSURE_TOPICS)}
-        commanded_by = self.subscribers(contract.COMMAND_TOPIC)
-        drivers = {_node(i) for i in found[contract.STATE_TOPIC]}
-        diagnostics = [i for i in self.publishers(contract.DIAGNOSTICS_TOPIC)
-                       if _node(i) in drivers]
-        present = [f'{t} ({", ".join(sorted({_node(i) for i in infos}))})'
-                   for t, infos in found.items() if infos]
-        missing = [t for t in (contract.STATE_TOPIC,) if not found[t]]
-        result = [Check('topics', not missing and bool(commanded_by) and len(drivers) == 1,
-                        'publishes ' + ', '.join(present) + f'; {contract.COMMAND_TOPIC} taken '
-                        f'by {", ".join(sorted({_node(i) for i in commanded_by})) or "nobody"}'
-                        + (f'; missing: {", ".join(missing)}' if missing else '')
-                        + ('' if len(drivers) <= 1 else
-                           f'; {len(drivers)} nodes publish the state: run one driver'))]
-        wrong = [f'{t} is {i.topic_type}, not {TYPES[t]}'
-                 for t, infos in [*found.items(), (contract.COMMAND_TOPIC, commanded_by),
-                                  (contract.DIAGNOSTICS_TOPIC, diagnostics)]
-                 for i in infos if i.topic_type != TYPES[t]]
-        result.append(Check('types', not wrong, '; '.join(wrong) or 'as the contract says'))
-        result.append(self.qos_check(found, commanded_by))
-        commanders = [_node(i) for i in self.publishers(contract.COMMAND_TOPIC)]
-        result.append(Check('no other commander', not commanders,
-                            f'{", ".join(commanders)} also publish(es) {contract.COMMAND_TOPIC}:'
-                            ' stop the controller (the checker drives the valve)'
-                            if commanders else f'only the checker publishes '
-                            f'{contract.COMMAND_TOPIC}'))
-        return result, drivers
-
-    def qos_check(self, found, commanded_by) -> Check:
-        """What the driver offers against what the rig's subscribers ask, and what its command
-        subscription asks against what a controller (reliable) or a best-effort commander
-        offers."""
-        problems, offered_words = [], []
-        for topic, infos in found.items():
-            if not infos:
-                continue
-            offered = [i.qos_profile for i in infos]
-            asking = {'any rig subscriber': messages.SENSOR_QOS,
-                      'recorder': messages.recording_qos(offered)}
-            if topic == contract.STATE_TOPIC:
-                asking['controller'] = messages.LATEST_QOS
-            for info in infos:
-                offered_words.append(f'{topic} {_policies(info.qos_profile)}')
-                for who, qos in asking.items():
-                    compatibility, reason = qos_check_compatible(info.qos_profile,
-                                                                 messages.as_reported(qos))
-                    if compatibility == QoSCompatibility.ERROR:
-                        problems.append(f'{topic} to the {who}: {reason}')
-        for info in commanded_by:
-            offered_words.append(f'{contract.COMMAND_TOPIC} asks {_policies(info.qos_profile)}')
-            for who, qos in (('controller', messages.STREAM_QOS),
-                             ('best-effort commander', messages.SENSOR_DATA_QOS)):
-                compatibility, reason = qos_check_compatible(messages.as_reported(qos),
-                                                             info.qos_profile)
-                if compatibility == QoSCompatibility.ERROR:
-                    problems.append(f'{contract.COMMAND_TOPIC} from a {who}: {reason}')
-        return Check('qos', not problems, '; '.join(problems) or '; '.join(offered_words))
-
     # -- the checks ---------------------------------------------------------------------------
     def check(self) -> list[Check]:
-        if not self.discover():
+        graph = DriverGraph(self)
+        if not graph.discover(self.discovery_timeout, lambda: self.poll(None)):
             return [Check('topics', False, f'no node publishes {contract.STATE_TOPIC} and takes '
                           f'{contract.COMMAND_TOPIC} within {self.discovery_timeout:g} s')]
-        result, drivers = self.graph_checks()
+        result, drivers = graph.checks()
         if result[0].passed is False:
             return result
-        clock_published = any(_node(i) in drivers for i in self.publishers(contract.CLOCK_TOPIC))
+        clock_published = any(n in drivers for n in graph.publishers(contract.CLOCK_TOPIC))
         listen_from = len(self.stamps)
         self.run_wall(LISTEN, None)
         if len(self.stamps) == listen_from:  # a lockstep driver that published before we came
@@ -317,10 +226,14 @@ class DriverChecker(Node):
     def diagnostics_check(self) -> Check:
         if not self.statuses:
             return Check('diagnostics', False, f'nothing on {contract.DIAGNOSTICS_TOPIC}')
-        name, level, _, values = self.statuses[-1]
+        # Other nodes publish /diagnostics too (the controller): a driver's status is one with
+        # any of the contract's keys; without any such, the last status is judged.
+        statuses = [s for s in self.statuses
+                    if any(k in s[3] for k in contract.DIAGNOSTIC_KEYS)] or self.statuses
+        name, level, _, values = statuses[-1]
         missing = [k for k in contract.DIAGNOSTIC_KEYS if k not in values]
         return Check('diagnostics', not missing,
-                     f'{len(self.statuses)} statuses, last {name!r} ({level})'
+                     f'{len(statuses)} statuses, last {name!r} ({level})'
                      + (f'; missing keys: {", ".join(missing)}' if missing else
                         ', with the contract keys'))
 
@@ -463,24 +376,15 @@ class DriverChecker(Node):
         return result
 
 
-def _node(info) -> str:
-    namespace = info.node_namespace.rstrip('/')
-    return f'{namespace}/{info.node_name}' if namespace else info.node_name
-
-
-def _policies(qos) -> str:
-    return f'{qos.reliability.name.lower().replace("_", " ")}/{qos.durability.name.lower()}'
-
-
 def run(checker: DriverChecker) -> int:
     result = checker.check()
     print(checks.report(result))
     failed = checks.failures(result)
     if failed:
         print(f'check_driver: FAILED: {", ".join(failed)}', file=sys.stderr)
-        return 1
+        return ExitStatus.CHECKS_FAILED
     print('check_driver: the driver follows the contract')
-    return 0
+    return ExitStatus.OK
 
 
 def main(args=None):

@@ -81,6 +81,19 @@ def setpoint_reply(setpoint: float | None) -> str:
     return f'setpoint={None if setpoint is None else float(setpoint)!r}'
 
 OPTIONAL_STREAMS = PRESSURE_TOPICS
+# Every topic of the rig and its type: one table, which check_driver, the recorder and the docs
+# read. A driver publishes or takes DRIVER_TOPICS (check_driver checks their types).
+TOPIC_TYPES = {
+    STATE_TOPIC: 'sensor_msgs/msg/JointState',
+    PRESSURE_TOPICS[0]: 'sensor_msgs/msg/FluidPressure',
+    PRESSURE_TOPICS[1]: 'sensor_msgs/msg/FluidPressure',
+    COMMAND_TOPIC: 'sensor_msgs/msg/JointState',
+    SETPOINT_TOPIC: 'std_msgs/msg/Float64',
+    DIAGNOSTICS_TOPIC: 'diagnostic_msgs/msg/DiagnosticArray',
+    CLOCK_TOPIC: 'rosgraph_msgs/msg/Clock',
+    RECORDED_TOPIC: 'builtin_interfaces/msg/Time',
+}
+DRIVER_TOPICS = (STATE_TOPIC, *PRESSURE_TOPICS, COMMAND_TOPIC, DIAGNOSTICS_TOPIC)
 
 NOMINAL_STATE_RATE = 1000.0  # [Hz] the rig's transducer rate (the paper's 1 ms sample)
 NOMINAL_PERIOD_NS = 1_000_000  # [ns]

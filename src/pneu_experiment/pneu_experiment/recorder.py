@@ -27,13 +27,11 @@ from pneu_experiment.trial_record import TrialRecord
 
 STATE, COMMAND, SETPOINT = messages.STATE_TOPIC, messages.COMMAND_TOPIC, messages.SETPOINT_TOPIC
 PRESSURES = messages.PRESSURE_TOPICS
-TOPICS = {  # topic -> (message class, type name)
-    STATE: (JointState, 'sensor_msgs/msg/JointState'),
-    PRESSURES[0]: (FluidPressure, 'sensor_msgs/msg/FluidPressure'),
-    PRESSURES[1]: (FluidPressure, 'sensor_msgs/msg/FluidPressure'),
-    COMMAND: (JointState, 'sensor_msgs/msg/JointState'),
-    SETPOINT: (Float64, 'std_msgs/msg/Float64'),
-}
+_CLASSES = {'sensor_msgs/msg/JointState': JointState,
+            'sensor_msgs/msg/FluidPressure': FluidPressure, 'std_msgs/msg/Float64': Float64}
+RECORDED = (STATE, *PRESSURES, COMMAND, SETPOINT)  # the topics of a trial's record
+TOPICS = {topic: (_CLASSES[contract.TOPIC_TYPES[topic]], contract.TOPIC_TYPES[topic])
+          for topic in RECORDED}  # topic -> (message class, type name)
 PERIOD_NS = contract.NOMINAL_PERIOD_NS
 # Acknowledge after this many new ticks (or ACK_PERIOD): a tenth of the plant's default 100 ms
 # window, so the plant is never held by the acknowledgement's own pace.

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import pneu_recording as recording
 from pneu_contract import contract
 
 
@@ -63,14 +64,15 @@ class TrialRecord:
         self.messages.setdefault(topic, []).append((receive_ns, stamp_ns, data))
 
     def in_window(self, topic: str) -> list:
-        """The messages of ``topic`` whose stamp lies in the trial window (all if unstamped),
-        first receipt of each stamp only (a state re-published while the plant waited is the
-        same sample)."""
+        """The messages of ``topic`` whose stamp lies in the trial window (``in_trial``, the
+        project's one window rule; all if unstamped), first receipt of each stamp only (a state
+        re-published while the plant waited is the same sample)."""
         seen, kept = set(), []
         for receive_ns, stamp_ns, data in self.messages.get(topic, []):
             if stamp_ns is None:
                 kept.append((receive_ns, stamp_ns, data))
-            elif self.start_ns <= stamp_ns < self.end_ns and stamp_ns not in seen:
+            elif recording.in_trial(stamp_ns, self.start_ns, self.end_ns) \
+                    and stamp_ns not in seen:
                 seen.add(stamp_ns)
                 kept.append((receive_ns, stamp_ns, data))
         return kept

@@ -7,8 +7,11 @@ term. A new setpoint starts a new step: its first command has no derivative term
 (the paper's 0-5 V, 2.5 V centre) is mapped onto the valve's own voltage range. ``~/reset``
 (std_srvs/Trigger) clears the derivative memory and reports the active setpoint.
 
-The states are taken without an executor pass each (``StreamLoop``); ``realtime_priority``
-and ``cpu`` ask for SCHED_FIFO and a core as the plant does (``apply_scheduling``).
+The states are taken raw and read at fixed offsets, the commands published as raw CDR
+(``pneu_contract.cdr``: no message objects in the loop; a state of another layout is
+deserialized), without an executor pass each (``StreamLoop``); ``realtime_priority`` and ``cpu``
+ask for SCHED_FIFO and a core as the plant does (``apply_scheduling``). /diagnostics at 1 Hz:
+the states answered and the process's CPU time per answered state over the period.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from pneu_contract import messages
+from pneu_contract import cdr, contract, messages
 from pneu_contract.contract import ValveRange
 from pneu_contract.parameters import valve_params, valve_range
 from pneu_fuzzy_controller.fuzzy_pd import (
@@ -74,11 +77,16 @@ class ControllerNode(Node):
         self.last_stamp_ns = None
         self.last_voltage = self.valve.centre
         self.last_warning = (None, 0.0)  # (text, time.monotonic()) of the latest warn_throttled
+        self.answered = 0  # states answered in this diagnostics period
+        self.period_cpu = time.process_time()  # [s] the process's CPU time at its start
 
         self.command_publisher = self.create_publisher(JointState, messages.COMMAND_TOPIC,
                                                        messages.STREAM_QOS)
         self.state_subscription = self.create_subscription(
-            JointState, messages.STATE_TOPIC, self.state_callback, messages.LATEST_QOS)
+            JointState, messages.STATE_TOPIC, self.state_callback, messages.LATEST_QOS, raw=True)
+        self.diagnostics_publisher = self.create_publisher(
+            messages.DiagnosticArray, messages.DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(contract.DIAGNOSTICS_PERIOD, self.diagnostics_callback)
         self.create_subscription(Float64, messages.SETPOINT_TOPIC, self.setpoint_callback,
                                  messages.SETPOINT_QOS)
         self.create_service(Trigger, '~/reset', self.reset_callback)
@@ -148,7 +156,7 @@ class ControllerNode(Node):
         self.controller.reset()
         self.last_stamp_ns = None
         response.success = True
-        response.message = f'setpoint={self.setpoint}'
+        response.message = contract.setpoint_reply(self.setpoint)
         return response
 
     def warn_throttled(self, text: str) -> None:
@@ -160,14 +168,26 @@ class ControllerNode(Node):
             self.last_warning = (text, now)
             self.get_logger().warn(text)
 
-    def state_callback(self, message: JointState):
+    def diagnostics_callback(self):
+        """The period's states answered and CPU time per answered state [us]."""
+        cpu = time.process_time()
+        values = {'states answered': self.answered}
+        if self.answered:
+            values[contract.DIAG_CPU_PER_TICK] = (cpu - self.period_cpu) / self.answered * 1e6
+        self.diagnostics_publisher.publish(messages.diagnostics_message(
+            self.get_clock().now().to_msg(), 'pneu_fuzzy_controller: controller', 'controller',
+            'ok', 'answering' if self.answered else 'no states', values))
+        self.answered, self.period_cpu = 0, cpu
+
+    def state_callback(self, data: bytes):
         try:
-            stamp_ns, position, _, _ = messages.joint_state_values(message)
+            stamp_ns, position, _, _ = cdr.state_values(data)
         except ValueError as error:
             self.warn_throttled(str(error))
             return
+        self.answered += 1
         if stamp_ns == self.last_stamp_ns:  # the same state again: the same answer again
-            self.command_publisher.publish(messages.command_message(stamp_ns, self.last_voltage))
+            self.command_publisher.publish(cdr.COMMAND.pack(stamp_ns, self.last_voltage))
             return
         dt = math.nan
         if self.last_stamp_ns is not None:
@@ -186,7 +206,7 @@ class ControllerNode(Node):
             voltage = self.fis_valve.convert(self.controller.step(position, self.setpoint, dt),
                                              self.valve)
         self.last_voltage = voltage
-        self.command_publisher.publish(messages.command_message(stamp_ns, voltage))
+        self.command_publisher.publish(cdr.COMMAND.pack(stamp_ns, voltage))
 
 
 def run(node: ControllerNode) -> int:

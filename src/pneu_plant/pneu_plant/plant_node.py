@@ -8,7 +8,9 @@ With ``autostart`` (the default) it configures and activates itself, so ``ros2 r
 a running rig.
 
 While active it publishes every 1 ms tick the piston's JointState and both chambers'
-FluidPressure (one stamp: the plant's time, 0 at start, monotonic) and takes valve commands.
+FluidPressure (one stamp: the plant's time, 0 at start, monotonic) and takes valve commands,
+both as raw CDR from the contract's templates (``pneu_contract.cdr``): no message objects in the
+loop (a command of another layout is deserialized, and the gate judges it).
 
 Clock modes (parameter ``clock_mode``, fixed at start):
 
@@ -31,7 +33,8 @@ permits (else one log line says why not; see ``apply_scheduling``).
 
 /diagnostics, besides the contract's keys, reports the loop's quality over each period: states
 published and answered, answered before the next tick, the tick period error (p99, max: the wall
-time between two ticks minus 1 ms), the longest garbage-collection pause and the ticks skipped.
+time between two ticks minus 1 ms), the longest garbage-collection pause, the process's CPU time
+per tick and the ticks skipped (``LoopQuality``).
 
 Emulator-only extras: the physics parameters (the trial's factors among them) and ``~/reset``
 (std_srvs/Trigger): piston at rest at x = 0, chambers at their initial pressures, valve centred;
@@ -41,27 +44,30 @@ commands answering earlier states are ignored from then on.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import time
 
 from builtin_interfaces.msg import Time
-from lifecycle_msgs.msg import State as LifecycleStateMessage
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import FluidPressure, JointState
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from pneu_contract import contract, messages
+from pneu_contract import cdr, contract, messages
 from pneu_contract.contract import CommandGate
 from pneu_contract.parameters import valve_params, valve_range
+from pneu_plant.loop_quality import (
+    LIFECYCLE_LABELS,
+    LoopQuality,
+    StatePublishers,
+    verdict_warning,
+)
 from pneu_plant.model import PARAMETER_SPECS, TICK, Plant, PlantParams, validate
 from pneu_plant.recorder_window import RecorderWindow
 from pneu_runtime.loop import StreamLoop
 from pneu_runtime.params import Param, check_changes, declare, rejected
 from pneu_runtime.program import POLL_PERIOD, NodeProgram, settle_memory, stop_requested
-from pneu_runtime.scheduling import GcPauses, apply_scheduling, scheduling_params
+from pneu_runtime.scheduling import apply_scheduling, scheduling_params
 
 CLOCK_MODES = ('realtime', 'lockstep')
 MAX_CATCH_UP_TICKS = 200  # a stall longer than this (200 ms) is skipped, not replayed
@@ -73,13 +79,6 @@ TICK_NS = int(round(TICK * 1e9))
 # init sets a 1 ns timer slack) covers the rest; waking from the wait set itself costs
 # about 100 us more than that (its set-up, the wake-up, the readiness checks).
 WAKE_EARLY = 150e-6  # [s]
-LATENCY_WINDOW = 60_000  # commands (one minute at 1 kHz)
-DIAG_PUBLISHED = 'states published'
-DIAG_ANSWERED = 'states answered'
-DIAG_IN_TIME = 'answered before the next tick'
-DIAG_PERIOD_ERROR_P99 = 'tick period error p99 [ms]'
-DIAG_PERIOD_ERROR_MAX = 'tick period error max [ms]'
-DIAG_GC_PAUSE_MAX = 'gc pause max [ms]'
 DIAG_SKIPPED = 'skipped ticks'
 DIAG_INTERIM = 'interim'  # a status published at once (a trip), not at the end of a period
 PAPER_VALVE = contract.PAPER_VALVE
@@ -152,32 +151,19 @@ class PlantNode(LifecycleNode):
         self.skipped_ticks = 0  # realtime: ticks of a stall skipped, not simulated
         self.resends = 0  # lockstep: unanswered states published again
         self.published_wall = time.monotonic()
-        self.latencies_ns = collections.deque(maxlen=LATENCY_WINDOW)
-        # The loop's quality since the last diagnostics.
-        self.period_latencies_ns = []
-        self.period_ticks = 0
-        self.period_answered = 0  # states (ticks) answered by a valid command
-        self.period_in_time = 0  # ... whose answer came before the next tick
-        self.period_errors_ns = []  # wall time between two realtime ticks - 1 ms
-        self.gc_pauses = GcPauses()
+        self.quality = LoopQuality()  # the loop's quality since the last diagnostics
         self.last_tick_wall = None  # [s] monotonic, of the latest realtime tick
         self.last_answered_ns = -1
-        self.period_start = time.monotonic()
         # Load the compiled kernel now, not in the first tick (a 0.3 s stall of the clock).
         Plant(self.model_params).step(Plant(self.model_params).initial_state(), 2.5)
         self.add_on_set_parameters_callback(self.parameters_callback)
 
-        self.joint_publisher = self.create_publisher(JointState, messages.STATE_TOPIC,
-                                                     messages.STREAM_QOS)
-        self.pressure_publishers = [self.create_publisher(FluidPressure, topic,
-                                                          messages.STREAM_QOS)
-                                    for topic in messages.PRESSURE_TOPICS]
-        self.clock_publisher = (self.create_publisher(Clock, messages.CLOCK_TOPIC, 10)
-                                if self.clock_mode == 'lockstep' else None)
+        self.streams = StatePublishers(self, clock=self.clock_mode == 'lockstep')
         self.diagnostics_publisher = self.create_publisher(
             messages.DiagnosticArray, messages.DIAGNOSTICS_TOPIC, 10)
         self.command_subscription = self.create_subscription(
-            JointState, messages.COMMAND_TOPIC, self.command_callback, messages.SENSOR_QOS)
+            JointState, messages.COMMAND_TOPIC, self.command_callback, messages.SENSOR_QOS,
+            raw=True)
         self.recorded_subscription = self.create_subscription(
             Time, messages.RECORDED_TOPIC, self.recorded_callback, messages.RECORDED_QOS)
         self.create_service(Trigger, '~/reset', self.reset_callback)
@@ -205,7 +191,7 @@ class PlantNode(LifecycleNode):
         # services and parameter changes between trials left would otherwise be scanned by an
         # automatic full pass in the middle of a trial (measured: 39 ms, 39 ticks late).
         settle_memory()
-        self.gc_pauses.longest(reset=True)  # that collection stopped no tick
+        self.quality.gc_pauses.longest(reset=True)  # that collection stopped no tick
         self.active = True
         self.wall_start = None  # the wall clock restarts from here: a hold is not a stall
         self.last_tick_wall = None
@@ -236,12 +222,7 @@ class PlantNode(LifecycleNode):
         self.voltage = self.valve.centre
 
     def lifecycle_label(self) -> str:
-        state_id = self._state_machine.current_state[0]
-        return {LifecycleStateMessage.PRIMARY_STATE_UNCONFIGURED: 'unconfigured',
-                LifecycleStateMessage.PRIMARY_STATE_INACTIVE: 'inactive',
-                LifecycleStateMessage.PRIMARY_STATE_ACTIVE: 'active',
-                LifecycleStateMessage.PRIMARY_STATE_FINALIZED: 'finalized'}.get(
-                    state_id, 'transitioning')
+        return LIFECYCLE_LABELS.get(self._state_machine.current_state[0], 'transitioning')
 
     # -- parameters ---------------------------------------------------------------------------
     def parameters_callback(self, parameters) -> SetParametersResult:
@@ -273,10 +254,10 @@ class PlantNode(LifecycleNode):
         self.state = self.plant.initial_state()
         self.centre_valve()
         self.held_for_recorder = False
-        self.latencies_ns.clear()
+        self.quality.latencies_ns.clear()
         self.new_stamp()
         response.success = True
-        response.message = f'reset at stamp_ns={self.reset_ns}'
+        response.message = contract.reset_reply(self.reset_ns)
         if self.active:
             self.publish_state()
         return response
@@ -288,8 +269,8 @@ class PlantNode(LifecycleNode):
         self.reset_ns = self.tick_count * TICK_NS
 
     # -- commands -----------------------------------------------------------------------------
-    def command_callback(self, message: JointState):
-        answered_ns, voltage, has_valve = messages.command_values(message)
+    def command_callback(self, data: bytes):
+        answered_ns, voltage, has_valve = cdr.command_values(data)
         if answered_ns < self.reset_ns:
             return  # answers a state from before the last reset: it must not drive this one
         now = time.monotonic()
@@ -300,15 +281,12 @@ class PlantNode(LifecycleNode):
         now_ns = self.tick_count * TICK_NS
         if answered_ns > self.last_answered_ns:  # the first answer to this state
             self.last_answered_ns = answered_ns
-            self.period_answered += 1
-            self.period_in_time += answered_ns == now_ns
+            self.quality.answer(answered_ns == now_ns)
         if self.clock_mode == 'realtime':
             # Plant time at receipt (the wall clock since plant time 0, not the last tick's
             # stamp: a 1 ms resolution would hide the loop's latency) minus the answered stamp.
             if self.wall_start is not None:
-                latency_ns = int((now - self.wall_start) * 1e9) - answered_ns
-                self.latencies_ns.append(latency_ns)
-                self.period_latencies_ns.append(latency_ns)
+                self.quality.latency(int((now - self.wall_start) * 1e9) - answered_ns)
             return
         if answered_ns == now_ns and not self.answered and self.active:
             self.answered = True
@@ -346,34 +324,21 @@ class PlantNode(LifecycleNode):
     def log_verdict(self, verdict: str, voltage: float, answered_ns: int):
         """One warning per burst of refused or clamped commands (and at most one a second)."""
         previous, self.last_verdict = self.last_verdict, verdict
-        if verdict == previous or verdict == contract.VALID:
-            return
-        if verdict == contract.CLAMPED:
-            self.get_logger().warn(f'valve command {voltage:.3f} V outside '
-                                   f'[{self.valve.minimum:g}, {self.valve.maximum:g}] V: clamped',
+        if verdict != previous and verdict != contract.VALID:
+            self.get_logger().warn(verdict_warning(verdict, voltage, answered_ns, self.valve),
                                    throttle_duration_sec=1.0)
-        else:
-            self.get_logger().warn(f'refused valve commands ({verdict}: {voltage} V answering '
-                                   f't = {answered_ns * 1e-9:.3f} s)', throttle_duration_sec=1.0)
 
     # -- ticking ------------------------------------------------------------------------------
     def advance(self, voltage: float):
         self.state = self.plant.step(self.state, self.valve.convert(voltage, PAPER_VALVE))
         self.tick_count += 1
-        self.period_ticks += 1
+        self.quality.ticks += 1
 
     def publish_state(self):
         stamp_ns = self.tick_count * TICK_NS
         self.gate.published(stamp_ns)
         y = self.state
-        joint, chamber_1, chamber_2 = messages.state_messages(
-            stamp_ns, y[0], y[1], y[2], y[3], self.plant.pneumatic_force(y))
-        # The state first: it is what the controller waits for.
-        self.joint_publisher.publish(joint)
-        self.pressure_publishers[0].publish(chamber_1)
-        self.pressure_publishers[1].publish(chamber_2)
-        if self.clock_publisher is not None:
-            self.clock_publisher.publish(messages.clock_message(stamp_ns))
+        self.streams.publish(stamp_ns, y[0], y[1], y[2], y[3], self.plant.pneumatic_force(y))
         self.answered = False
         self.published_wall = time.monotonic()
 
@@ -397,7 +362,7 @@ class PlantNode(LifecycleNode):
             self.publish_state()
             tick_wall = time.monotonic()
             if self.last_tick_wall is not None:
-                self.period_errors_ns.append(int((tick_wall - self.last_tick_wall - TICK) * 1e9))
+                self.quality.errors_ns.append(int((tick_wall - self.last_tick_wall - TICK) * 1e9))
             self.last_tick_wall = tick_wall
         return self.wall_start + (self.tick_count + 1) * TICK
 
@@ -430,22 +395,16 @@ class PlantNode(LifecycleNode):
     def publish_diagnostics(self, end_period: bool):
         """The status over the period since the last 1 Hz status; ``end_period`` starts a new
         one (a status published at once, on a watchdog trip, does not)."""
-        now = time.monotonic()
-        elapsed = max(now - self.period_start, 1e-9)
+        quality = self.quality
+        elapsed = max(time.monotonic() - quality.start, 1e-9)
         counts = self.gate.take_counts() if end_period else dict(self.gate.counts)
         level, summary, values = contract.driver_status(
-            self.gate, counts, self.active, self.period_ticks / elapsed, self.trips,
-            self.period_latencies_ns)
+            self.gate, counts, self.active, quality.ticks / elapsed, self.trips,
+            quality.period_latencies_ns)
         values.update({'lifecycle state': self.lifecycle_label(), 'clock mode': self.clock_mode,
                        'plant time [s]': self.tick_count * TICK,
                        'valve voltage [V]': self.voltage, DIAG_SKIPPED: self.skipped_ticks,
-                       DIAG_PUBLISHED: self.period_ticks, DIAG_ANSWERED: self.period_answered,
-                       DIAG_IN_TIME: self.period_in_time,
-                       DIAG_GC_PAUSE_MAX: self.gc_pauses.longest(reset=end_period) * 1e3})
-        if self.period_errors_ns:
-            errors = sorted(abs(e) for e in self.period_errors_ns)
-            values[DIAG_PERIOD_ERROR_P99] = errors[int(0.99 * (len(errors) - 1))] / 1e6
-            values[DIAG_PERIOD_ERROR_MAX] = errors[-1] / 1e6
+                       **quality.values(end_period)})
         if self.clock_mode == 'lockstep':
             values['re-published states'] = self.resends
             values[contract.DIAG_RECORD_HOLDS] = self.window.holds
@@ -458,24 +417,19 @@ class PlantNode(LifecycleNode):
             self.get_clock().now().to_msg(), 'pneu_plant: valve driver', 'plant emulator',
             level, summary, values))
         if end_period:
-            self.period_latencies_ns = []
-            self.period_errors_ns = []
-            self.period_ticks = self.period_answered = self.period_in_time = 0
-            self.period_start = now
+            quality.start_period()
 
-    def latency_summary(self) -> str:
-        if self.clock_mode == 'lockstep':
-            return (f'lockstep: {self.tick_count} ticks, {self.resends} unanswered states '
-                    f're-published, held {self.window.holds} times for the recorder, '
-                    f'{self.window.timeouts} times gone on without it')
-        if not self.latencies_ns:
-            return 'realtime: no commands answered'
-        ordered = sorted(self.latencies_ns)
-        median = ordered[len(ordered) // 2] / 1e6
-        p99 = ordered[int(0.99 * (len(ordered) - 1))] / 1e6
-        return (f'realtime: loop latency over the last {len(ordered)} commands: median '
-                f'{median:.3f} ms, p99 {p99:.3f} ms; {self.trips} watchdog trips, '
-                f'{self.skipped_ticks} ticks skipped')
+
+def latency_summary(node: PlantNode) -> str:
+    """The run's summary (logged at exit): the loop latency or the lockstep counts."""
+    if node.clock_mode == 'lockstep':
+        return (f'lockstep: {node.tick_count} ticks, {node.resends} unanswered states '
+                f're-published, held {node.window.holds} times for the recorder, '
+                f'{node.window.timeouts} times gone on without it')
+    latency = node.quality.latency_text()
+    if not latency:
+        return 'realtime: no commands answered'
+    return f'realtime: {latency}; {node.trips} watchdog trips, {node.skipped_ticks} ticks skipped'
 
 
 def make_loop(node: PlantNode) -> StreamLoop:
@@ -493,7 +447,7 @@ def run(node: PlantNode) -> int:
             deadline = spin_once(node, loop, deadline)
     finally:
         loop.close()
-        node.get_logger().info(node.latency_summary())
+        node.get_logger().info(latency_summary(node))
     return 0
 
 

@@ -8,8 +8,8 @@ from rclpy.duration import Infinite
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
 
+import pneu_recording as recording
 from pneu_contract import messages
-from pneu_recording import recording
 
 TICK_NS = 1_000_000
 START_NS = 5 * TICK_NS

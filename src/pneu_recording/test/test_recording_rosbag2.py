@@ -16,8 +16,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
 
+import pneu_recording as recording
 from pneu_contract import messages
-from pneu_recording import recording
 
 TICKS = 50
 START_NS = 2_000_000_000

@@ -11,6 +11,8 @@ class ExitStatus(enum.IntEnum):
 
     OK = 0
     """Done: every trial ok, or the tool did what it was asked."""
+    CHECKS_FAILED = 1
+    """check_driver: the driver broke a check of the contract (the failed checks are named)."""
     USAGE = 2
     """Bad parameters, files or design, a results folder that holds another experiment or is
     locked by a running one, or a graph that holds more than one rig."""
@@ -33,6 +35,7 @@ class ExitStatus(enum.IntEnum):
 
 _MEANINGS = {
     ExitStatus.OK: 'done',
+    ExitStatus.CHECKS_FAILED: 'a check failed',
     ExitStatus.USAGE: 'bad parameters, files or design, or a results folder or graph in use',
     ExitStatus.PEER_LOST: 'a peer was lost',
     ExitStatus.FAILED_TRIALS: 'done with failed trials',

@@ -7,8 +7,9 @@ Like a real driver it runs in real time (no lockstep, no /clock), publishes its 
 best effort (the sensor-data QoS), stamps each sample with its own clock (the system clock, at
 the sample's jittered time), adds sensor noise and quantisation, has no reset, enable or
 parameter services, applies the contract's fail-safe (``pneu_contract.contract.CommandGate``)
-and publishes /diagnostics at 1 Hz. It never imports ``pneu_plant``: its physics is its own,
-a few lines of plain Python stepped at 1 kHz (0.1 ms substeps):
+and publishes /diagnostics at 1 Hz (with its CPU time per sample). Its streams are raw CDR
+(``pneu_contract.cdr``), as a driver in C would send them. It never imports ``pneu_plant``: its
+physics is its own, a few lines of plain Python stepped at 1 kHz (0.1 ms substeps):
 
 * a piston of given bore, moving mass and stroke, with end stops;
 * two isothermal chambers (dead length at each end) filled and exhausted through a 5/3
@@ -54,7 +55,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import FluidPressure, JointState
 
-from pneu_contract import contract, messages
+from pneu_contract import cdr, contract, messages
 from pneu_contract.contract import CommandGate, ValveRange
 from pneu_runtime.loop import take_messages
 from pneu_runtime.program import init, stop_requested
@@ -185,6 +186,8 @@ class DriverDouble:
         self.epoch_ns = time.time_ns() - time.monotonic_ns()
         self.trips = 0
         self.samples = 0
+        self.period_cpu = time.process_time()  # [s] the process's CPU time at the period start
+        self.pressure_layout = cdr.pressure_layout(options.pressure_noise ** 2)
         self.latencies_ns = []
         self.log = self.node.get_logger()
 
@@ -196,12 +199,12 @@ class DriverDouble:
         self.diagnostics_publisher = self.node.create_publisher(
             DiagnosticArray, messages.DIAGNOSTICS_TOPIC, 10)
         self.commands = self.node.create_subscription(
-            JointState, messages.COMMAND_TOPIC, lambda message: None, messages.SENSOR_QOS)
+            JointState, messages.COMMAND_TOPIC, lambda data: None, messages.SENSOR_QOS, raw=True)
 
     # -- commands -----------------------------------------------------------------------------
     def take_commands(self, now: float) -> None:
-        for message in take_messages(self.commands):
-            answered_ns, voltage, has_valve = messages.command_values(message)
+        for data in take_messages(self.commands):
+            answered_ns, voltage, has_valve = cdr.command_values(data)
             if self.options.no_fail_safe:
                 if math.isfinite(voltage):
                     self.held = self.valve.clamp(voltage)
@@ -234,16 +237,11 @@ class DriverDouble:
         position = quantise(piston.x + rng.gauss(0.0, options.position_noise), piston.stroke, 16)
         pressures = [quantise(p + rng.gauss(0.0, options.pressure_noise), 1.0e6, 12)
                      for p in (piston.p1, piston.p2)]
-        joint = JointState()
-        joint.header.stamp.sec, joint.header.stamp.nanosec = divmod(sample_ns, 1_000_000_000)
-        joint.header.frame_id = contract.FRAME_ID
-        joint.name = [contract.JOINT_NAME]
-        joint.position = [position]  # no velocity transducer: velocity is left out
-        joint.effort = [piston.area * (pressures[0] - pressures[1])]
-        self.joint_publisher.publish(joint)
+        # No velocity transducer: velocity is left out.
+        self.joint_publisher.publish(cdr.SENSOR_STATE.pack(
+            sample_ns, position, piston.area * (pressures[0] - pressures[1])))
         for publisher, pressure in zip(self.pressure_publishers, pressures, strict=False):
-            publisher.publish(FluidPressure(header=joint.header, fluid_pressure=pressure,
-                                            variance=options.pressure_noise ** 2))
+            publisher.publish(self.pressure_layout.pack(sample_ns, pressure))
         self.gate.published(sample_ns)
         self.samples += 1
 
@@ -251,6 +249,10 @@ class DriverDouble:
         level, summary, values = contract.driver_status(
             self.gate, self.gate.take_counts(), True, self.samples / elapsed, self.trips,
             self.latencies_ns)
+        cpu = time.process_time()
+        if self.samples:
+            values[contract.DIAG_CPU_PER_TICK] = (cpu - self.period_cpu) / self.samples * 1e6
+        self.period_cpu = cpu
         if self.options.no_fail_safe:
             level, summary = 'warn', 'no fail-safe (a deliberately broken double)'
         self.diagnostics_publisher.publish(messages.diagnostics_message(
