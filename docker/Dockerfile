@@ -156,6 +156,10 @@ RUN source "$ROS_SETUP" \
 # to priority 90), optionally `--cap-add SYS_NICE` and `--cpuset-cpus` for a core of its own.
 # docker/compose.yaml shows the same for the plant service.
 
+# The rig's Fast DDS participant profile (a 5 s lease, 20 ms heartbeats: see the file), as
+# tools/env.sh sets it on the host.
+ENV FASTRTPS_DEFAULT_PROFILES_FILE=/ws/install/pneu_runtime/share/pneu_runtime/config/fastdds.xml
+
 COPY --chmod=0755 docker/entrypoint.sh docker/healthcheck.sh /usr/local/bin/
 ENTRYPOINT ["/usr/local/bin/entrypoint.sh"]
 CMD ["ros2", "launch", "pneu_bringup", "rig.launch.xml", "results_dir:=/results"]

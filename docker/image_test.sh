@@ -209,6 +209,7 @@ run_graph() {
     for node in plant controller experiment; do
         pm logs "$RUN_ID-$node" > "$WORK/$node.log" 2>&1
     done
+    pm rm -f -t 5 "$RUN_ID-plant" "$RUN_ID-controller" > /dev/null
     if [[ $status != 0 ]]; then
         tail -n 15 "$WORK"/{plant,controller}.log >&2
         cat "$WORK/experiment.log" >&2
@@ -266,8 +267,10 @@ colcon_test() {
         --env "ROS_DOMAIN_ID=$((DOMAIN - 1))" --env FASTDDS_BUILTIN_TRANSPORTS=UDPv4 \
         --env ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET --env ROS_STATIC_PEERS=127.0.0.1 \
         "$IMAGE" bash -c 'cd /ws && colcon test --event-handlers console_direct- \
-            --ctest-args -j1 > /tmp/colcon.log 2>&1; status=$?; tail -30 /tmp/colcon.log; \
-            colcon test-result --all --verbose | tail -15; exit $status' \
+            > /tmp/colcon.log 2>&1 || { tail -30 /tmp/colcon.log; exit 1; }
+            # colcon test exits 0 whatever the tests did: test-result says how they went.
+            colcon test-result --all --verbose > /tmp/result.log; status=$?
+            tail -40 /tmp/result.log; exit $status' \
         || fail 'colcon test in the image (above)'
 }
 

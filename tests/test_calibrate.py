@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
+import pneu_recording as recording
 from pneu_analysis.design import paper_factors
 from pneu_contract import messages
 from pneu_contract.contract import PAPER_VALVE, ValveRange
@@ -29,7 +30,6 @@ from pneu_offline import batch, closed_loop
 from pneu_offline import calibration as calibrate
 from pneu_plant import plant_node
 from pneu_plant.model import Plant, PlantParams
-from pneu_recording import recording
 from pneu_runtime.params import check_startup
 
 FREE = ('viscous_friction', 'sonic_conductance')

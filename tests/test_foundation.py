@@ -24,7 +24,13 @@ CORE_MODULES = (
     'pneu_analysis.trials', 'pneu_analysis.stats', 'pneu_recording',
     'pneu_analysis.report', 'pneu_analysis.analyze', 'pneu_offline.batch',
     'pneu_experiment.provenance', 'pneu_experiment.trial_record', 'pneu_analysis.explain',
-    'pneu_analysis.confirmation', 'pneu_offline.calibrate', 'pneu_contract.driver_checks',
+    'pneu_analysis.confirmation', 'pneu_offline.calibration.loading',
+    'pneu_offline.calibration.replay', 'pneu_offline.calibration.search',
+    'pneu_offline.calibration.fit', 'pneu_offline.calibration.report',
+    'pneu_offline.calibration.cli', 'pneu_recording.writer', 'pneu_recording.reader',
+    'pneu_recording.window', 'pneu_recording.qos', 'pneu_recording.schema',
+    'pneu_analysis.analysis', 'pneu_analysis.desirability', 'pneu_plant.recorder_window',
+    'pneu_contract.driver_checks', 'pneu_contract.graph', 'pneu_runtime.results_lock',
 )
 ENTRY_POINTS = sorted(console_scripts())
 
@@ -33,7 +39,7 @@ def test_every_issue_executable_is_declared():
     assert set(ENTRY_POINTS) == {
         ('pneu_plant', 'plant'), ('pneu_fuzzy_controller', 'controller'),
         ('pneu_experiment', 'experiment'), ('pneu_analysis', 'analyze'),
-        ('pneu_offline', 'batch'), ('pneu_offline', 'calibrate'),
+        ('pneu_offline', 'batch'), ('pneu_offline', 'calibrate'), ('pneu_offline', 'sweep'),
         ('pneu_contract', 'check_driver'), ('pneu_contract', 'driver_double'),
         # the old names, thin aliases for one release
         ('pneu_experiment', 'analyze'), ('pneu_experiment', 'batch'),

@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 import rclpy
 import yaml
+from graph_tools import wait_for_log
 from launch_graph import ros2_run, stop
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -35,7 +36,8 @@ def graph(tmp_path_factory):
     logs = open(tmp_path_factory.mktemp('logs') / 'nodes.log', 'wb')  # noqa: SIM115
     nodes = [ros2_run('pneu_plant', 'plant', '-p', 'clock_mode:=lockstep', log=logs),
              ros2_run('pneu_fuzzy_controller', 'controller', log=logs)]
-    time.sleep(2.0)
+    # Ready when both say so (a cold, loaded machine takes seconds to import and compile).
+    wait_for_log(logs.name, ['plant up', 'controller up'], timeout=120.0)
     yield nodes
     for node in nodes:
         assert stop(node) == 0
@@ -102,17 +104,17 @@ def test_plant_rejects_bad_parameters_as_a_whole(graph):
     node = rclpy.create_node('parameter_probe')
     try:
         client = AsyncParameterClient(node, 'plant')
-        assert client.wait_for_services(timeout_sec=10.0)
+        assert client.wait_for_services(timeout_sec=60.0)
 
         def set_atomically(*changes):
             future = client.set_parameters_atomically(
                 [Parameter(n, value=v) for n, v in changes])
-            rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+            rclpy.spin_until_future_complete(node, future, timeout_sec=30.0)
             return future.result().result
 
         def load_mass():
             future = client.get_parameters(['load_mass'])
-            rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+            rclpy.spin_until_future_complete(node, future, timeout_sec=30.0)
             return future.result().values[0].double_value
 
         before = load_mass()

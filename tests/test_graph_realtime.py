@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
-from graph_tools import LOOSE_LOOP_LIMITS, experiment, read_until
+from graph_tools import LOOSE_LOOP_LIMITS, experiment, read_until, wait_for_log
 from launch_graph import ros2_run, stop
 
 import pneu_recording as recording
@@ -45,7 +45,7 @@ class Graph(list):
 @pytest.fixture()
 def realtime_graph(tmp_path):
     graph = Graph(tmp_path / 'nodes.log')
-    time.sleep(2.0)
+    wait_for_log(tmp_path / 'nodes.log', ['plant up', 'controller up'], timeout=120.0)
     yield graph
     graph.stop()
 

@@ -1,6 +1,7 @@
 """The packaging: the package manifests against the imports and rosdep, colcon's test
-registration (one package really built and tested), and the container's files, statically (no
-Docker engine runs here: the image is never built in CI).
+registration (one package really built and tested), and the container's files, statically (the
+PyPI image is built and run by `make image-test`, docs/container.md; the ros:jazzy-ros-base
+image only here).
 
 The saved lists the checks use, each with its source in its header:
 docker/upstream_keys.yaml (rosdistro's Jazzy packages and rosdep keys), rosdep/pneu_rig.yaml (our

@@ -15,6 +15,7 @@ from graph_tools import (
     LOOSE_LOOP_LIMITS,
     experiment,
     read_until,
+    wait_for_log,
     without_package,
 )
 from launch_graph import ros2_run, stop
@@ -33,7 +34,7 @@ def rig(tmp_path):
     log = (tmp_path / 'nodes.log').open('wb')
     nodes = [ros2_run('pneu_contract', 'driver_double', log=log, env=env),
              ros2_run('pneu_fuzzy_controller', 'controller', log=log, env=env)]
-    time.sleep(2.0)
+    wait_for_log(log.name, ['driver double up', 'controller up'], timeout=120.0)
     yield env
     for node in nodes:
         assert stop(node) == 0
@@ -94,9 +95,9 @@ def test_the_operator_is_waited_for(rig, tmp_path):
         node = rclpy.create_node('operator')
         try:
             client = node.create_client(Trigger, '/experiment/continue')
-            assert client.wait_for_service(timeout_sec=10.0)
+            assert client.wait_for_service(timeout_sec=60.0)
             future = client.call_async(Trigger.Request())
-            rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+            rclpy.spin_until_future_complete(node, future, timeout_sec=30.0)
             assert future.result().success
         finally:
             node.destroy_node()

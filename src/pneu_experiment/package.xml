@@ -16,6 +16,7 @@
   <exec_depend>pneu_plant</exec_depend>
   <exec_depend>pneu_fuzzy_controller</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -23,7 +23,7 @@ def batch(args=None) -> int:
 
 
 def calibrate(args=None) -> int:
-    return _moved('pneu_offline', 'calibrate', 'calibrate', args)
+    return _moved('pneu_offline', 'calibration.cli', 'calibrate', args)
 
 
 def check_driver(args=None) -> int:

@@ -157,6 +157,7 @@ class ExperimentNode(Node):
 
     def run_locked(self) -> int:
         try:
+            self.peers.timeout = self.settings['startup_timeout']
             self.wait_for_graph()
             controller = self.controller.definition()
             self.valve = valve_range(controller)
@@ -174,6 +175,7 @@ class ExperimentNode(Node):
                 has_trials=provenance.has_rows(self.results / 'trials.csv'))
             writer = TrialsWriter(self.results / 'trials.csv',
                                   [f.name for f in self.design.factors])
+            self.peers.timeout = self.settings['peer_timeout']  # from now on, in the trials
         except PeerError as error:
             self.get_logger().error(f'experiment cannot start: {error}')
             return ExitStatus.PEER_LOST

@@ -24,6 +24,9 @@ PARAMS = tuple(dataclasses.replace(param, read_only=True) for param in (
           unit='s'),
     Param('setpoint', DEFAULT_SETPOINT, 'Step target from x = 0; must lie within the stroke',
           0.0, 5.0, unit='m'),
+    Param('startup_timeout', 60.0, 'Longest wait at start-up for the driver and the controller '
+          'to appear and answer (a cold, loaded machine takes seconds to start a node)', 0.1,
+          600.0, unit='s'),
     Param('peer_timeout', 5.0, 'Longest wait for a peer to appear, to answer a request, or to '
           'come back after it was lost', 0.1, 600.0, unit='s'),
     Param('stall_timeout', 0.5, 'In a trial, a driver silent or a controller not answering for '

@@ -80,7 +80,8 @@ class Peers:
         self.loop.spin_once(timeout)
         now = time.monotonic()
         if self._last_pass is not None:
-            self.pauses.append((now, now - self._last_pass - self._asked))
+            # A pass ends early when something came: only the time beyond the wait counts.
+            self.pauses.append((now, max(now - self._last_pass - self._asked, 0.0)))
         self._last_pass, self._asked = now, timeout
 
     def longest_pause(self, since: float) -> float:
@@ -89,7 +90,7 @@ class Peers:
         collector, the machine)."""
         longest = max((gap for end, gap in self.pauses if end >= since), default=0.0)
         if self._last_pass is not None:  # the pass now running
-            longest = max(longest, time.monotonic() - self._last_pass - self._asked)
+            longest = max(longest, time.monotonic() - self._last_pass - self._asked, 0.0)
         return longest
 
     def spin_for(self, seconds: float) -> None:

@@ -120,7 +120,11 @@ def answer_quality(states: list, commands: list) -> dict:
             answered[stamp] = receive
     if not received:
         return {'answered': math.nan, 'latency_p50': math.nan, 'latency_p99': math.nan}
-    latency = np.array([answered[s] - received[s] for s in answered], dtype=float) * 1e-9
+    # The receipts of two streams are taken on two sockets: under load a command can be
+    # stamped received a few microseconds before the state it answers. The loop's latency is
+    # not negative; the recorder's view bounds it from below, so at 0.
+    latency = np.maximum(np.array([answered[s] - received[s] for s in answered],
+                                  dtype=float), 0.0) * 1e-9
     return {'answered': len(answered) / len(received),
             'latency_p50': float(np.percentile(latency, 50)) if latency.size else math.nan,
             'latency_p99': float(np.percentile(latency, 99)) if latency.size else math.nan}

@@ -33,7 +33,29 @@ EXAMPLES = """examples:
 
 def run_design(design: Design, base: PlantParams, controller: FuzzyPD,
                duration: float = DEFAULT_DURATION, setpoint: float = DEFAULT_SETPOINT):
-    """Run every trial of ``design``; return (trials DataFrame, {trial: trajectory array})."""
+    """Run every trial of ``design`` through the compiled closed loop (all in parallel).
+
+    Parameters
+    ----------
+    design : Design
+        The design; each run sets its trial's factors on ``base``.
+    base : PlantParams
+        The base plant parameters.
+    controller : FuzzyPD
+        The controller of every trial.
+    duration : float
+        Plant time per trial [s].
+    setpoint : float
+        The step's target position [m].
+
+    Returns
+    -------
+    tuple of (pandas.DataFrame, dict)
+        The trials table, one row per trial with the columns ``pneu_analysis.trials.columns``
+        (``trial``, the factors, ``Ts`` [s], ``OS`` [%], ``ITAE`` [m s^2], ``Fmax`` [N],
+        ``ess`` [m], the loop-quality columns left empty, ``status``), and {trial number:
+        trajectory array (n_ticks, 6) with the columns ``closed_loop.COLUMNS``}.
+    """
     rows, trajectories = [], {}
     trial_params = design.all_plant_params(base)
     responses = closed_loop.simulate_many(trial_params, controller, setpoint, duration)

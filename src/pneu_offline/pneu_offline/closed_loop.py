@@ -62,8 +62,27 @@ def simulate_many(params: Sequence[PlantParams], controller: FuzzyPD, setpoint: 
                   duration: float) -> np.ndarray:
     """Closed-loop step responses, one per parameter set, each from the plant's initial state.
 
-    Returns an array (len(params), n_ticks, 6) with columns ``COLUMNS``: time [s], position [m],
-    velocity [m/s], P1, P2 [Pa abs], and the voltage [V] applied over the following tick.
+    Parameters
+    ----------
+    params : sequence of PlantParams
+        One parameter set per trial (at least one).
+    controller : FuzzyPD
+        The controller of every trial.
+    setpoint : float
+        The step's target position [m], within every set's stroke.
+    duration : float
+        Plant time per trial [s], at least 2 ticks of 1 ms.
+
+    Returns
+    -------
+    ndarray
+        Shape (len(params), n_ticks, 6) with columns ``COLUMNS``: time [s], position [m],
+        velocity [m/s], P1, P2 [Pa abs], and the voltage [V] applied over the following tick.
+
+    Raises
+    ------
+    ValueError
+        No parameter set, a setpoint off a stroke, or a duration under 2 ticks.
     """
     params = list(params)
     if not params:
@@ -85,5 +104,23 @@ def simulate_many(params: Sequence[PlantParams], controller: FuzzyPD, setpoint: 
 
 def simulate(params: PlantParams, controller: FuzzyPD, setpoint: float,
              duration: float) -> np.ndarray:
-    """``simulate_many`` for one parameter set: an array (n_ticks, 6)."""
+    """``simulate_many`` for one parameter set.
+
+    Parameters
+    ----------
+    params : PlantParams
+        The plant parameters.
+    controller : FuzzyPD
+        The controller.
+    setpoint : float
+        The step's target position [m].
+    duration : float
+        Plant time [s].
+
+    Returns
+    -------
+    ndarray
+        Shape (n_ticks, 6), columns ``COLUMNS``: t [s], x [m], v [m/s], P1, P2 [Pa abs],
+        u [V].
+    """
     return simulate_many([params], controller, setpoint, duration)[0]

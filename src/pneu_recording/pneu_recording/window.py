@@ -51,8 +51,21 @@ def cdr_header_stamp(data: bytes) -> int:
 
 
 def in_trial(stamp_ns: int, start_ns: int, end_ns: int) -> bool:
-    """Whether a message stamped ``stamp_ns`` belongs to the trial [start_ns, end_ns) [ns]:
-    the start is inside, the end is not; the stamp decides, not the receive time."""
+    """Whether a message belongs to a trial: the start is inside, the end is not; the stamp
+    decides, not the receive time.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        The message's header stamp [ns].
+    start_ns, end_ns : int
+        The trial's first stamp and the stamp after its last [ns].
+
+    Returns
+    -------
+    bool
+        ``start_ns <= stamp_ns < end_ns``.
+    """
     return start_ns <= stamp_ns < end_ns
 
 

@@ -59,27 +59,10 @@ class Param:
 
     def problem(self, value) -> str | None:
         """Why ``value`` is not allowed for this parameter (None if it is)."""
-        expected = type(self.default)
-        if expected is bool:
-            if not isinstance(value, bool):
-                return f'{self.name} = {value!r} must be true or false'
-            return None
-        if expected is int:
-            if isinstance(value, bool) or not isinstance(value, int):
-                return f'{self.name} = {value!r} must be a whole number'
-        elif expected is float:
-            if isinstance(value, int) and not isinstance(value, bool):
-                return (f'{self.name} = {value!r} must be a floating-point number (ROS types '
-                        f'parameters: write {value}.0)')
-            if not isinstance(value, float):
-                return f'{self.name} = {value!r} must be a number'
-            if not math.isfinite(value):
-                return f'{self.name} = {value!r} is not finite; allowed: {self.allowed()}'
-        elif expected is str:
-            if not isinstance(value, str):
-                return f'{self.name} = {value!r} must be a string'
-            if self.choices and value not in self.choices:
-                return f'{self.name} = {value!r} must be one of {list(self.choices)}'
+        kind = type(self.default)
+        problem = _TYPE_PROBLEMS[kind](self, value) if kind in _TYPE_PROBLEMS else None
+        if problem or kind is bool:
+            return problem
         if self.low is not None and not self.low <= value <= self.high:
             return (f'{self.name} = {value!r}{self._unit()} is outside the allowed range '
                     f'{self.allowed()}')
@@ -101,6 +84,40 @@ class Param:
         unit = f' [{self.unit}]' if self.unit else ''
         return (f'  {self.name} (default {_yaml_value(self.default)}; {self.allowed()}{flags})\n'
                 f'      {self.description}{unit}')
+
+
+def _bool_problem(param: Param, value) -> str | None:
+    return None if isinstance(value, bool) else f'{param.name} = {value!r} must be true or false'
+
+
+def _int_problem(param: Param, value) -> str | None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        return f'{param.name} = {value!r} must be a whole number'
+    return None
+
+
+def _float_problem(param: Param, value) -> str | None:
+    if isinstance(value, int) and not isinstance(value, bool):
+        return (f'{param.name} = {value!r} must be a floating-point number (ROS types '
+                f'parameters: write {value}.0)')
+    if not isinstance(value, float):
+        return f'{param.name} = {value!r} must be a number'
+    if not math.isfinite(value):
+        return f'{param.name} = {value!r} is not finite; allowed: {param.allowed()}'
+    return None
+
+
+def _str_problem(param: Param, value) -> str | None:
+    if not isinstance(value, str):
+        return f'{param.name} = {value!r} must be a string'
+    if param.choices and value not in param.choices:
+        return f'{param.name} = {value!r} must be one of {list(param.choices)}'
+    return None
+
+
+# A parameter's value checked by the type of its default (rcl types parameters strictly).
+_TYPE_PROBLEMS = {bool: _bool_problem, int: _int_problem, float: _float_problem,
+                  str: _str_problem}
 
 
 def _yaml_value(value) -> str:

@@ -48,6 +48,12 @@ Method (each a documented choice):
   search decades), unless ``--bounds`` sets them (within the ParameterSpec range), and narrowed
   by the cross-parameter rules of ``pneu_plant.params.validate``. Friction and valve values are
   those at their reference bores (``pneu_plant.params``): every trial's bore scales them.
+* Global stage (``search``): the local fit from the base set alone stops in local minima when
+  the rig is tens of percent off it, so a Latin hypercube over the bounds is replayed first and
+  the free parameters are fitted locally from the base set and the best distinct points; the
+  best result starts the full fit. ``calibration.json`` lists the starts and their costs.
+* Identifiability: the singular values of the scaled Jacobian of the free parameters and, in
+  words, the combinations the data leave undetermined (``fit.identifiability``).
 * Standard errors: covariance s^2 (J^T J)^-1 from the (loss-weighted) Jacobian J of the
   normalised residuals at the optimum (SVD pseudo-inverse; a rank-deficient J leaves the
   parameters unidentified: infinite errors), s^2 = 2 cost / (n - p), the residual variance per
@@ -56,11 +62,12 @@ Method (each a documented choice):
   bound.
 * A trial the model cannot follow is an error: a recorded position outside the stroke, a
   pressure that is not absolute, a residual RMS above ``--max-residual`` noise scales after the
-  fit, or a simulation that leaves the physical range.
+  fit (only after the global stage; the message names the worst trial and signal and says
+  whether the starts agreed), or a simulation that leaves the physical range.
 
 The package: ``loading`` (trials and free parameters), ``replay`` (the recordings through the
-plant), ``fit``, ``report`` (the output files) and ``cli`` (``main``). Its public names are
-importable from here.
+plant), ``search`` (the global stage), ``fit``, ``report`` (the output files) and ``cli``
+(``main``). Its public names are importable from here.
 """
 
 from pneu_offline.calibration.cli import main

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pneu_offline.calibration as calibration
+import pneu_recording as recording
 from pneu_analysis.design import paper_factors, read_factors
 from pneu_offline.calibration.fit import DIFF_STEP, LOSS, LOSS_SCALE, fit
 from pneu_offline.calibration.loading import (
@@ -27,7 +28,6 @@ from pneu_offline.calibration.replay import check_all_followed, simulate_many, t
 from pneu_offline.calibration.report import write_outputs
 from pneu_offline.calibration.search import search
 from pneu_plant.model import PlantParams
-from pneu_recording import recording
 from pneu_runtime.results_lock import FolderInUseError, refuse_if_held
 from pneu_runtime.status import ExitStatus
 
@@ -66,6 +66,15 @@ def _delay(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``calibrate`` command line.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        ``--mcap``, ``--free``, ``--out``, ``--plant-params``, ``--factors``, ``--bounds``
+        [SI], ``--position-noise`` [m], ``--pressure-noise`` [Pa], ``--command-delay`` [s]
+        and ``--max-residual`` [noise scales], with their defaults and the examples.
+    """
     parser = argparse.ArgumentParser(
         prog='calibrate', description=calibration.__doc__.split('\n\n')[0].replace('``', ''),
         epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -58,9 +58,7 @@ class Fit:
 
 
 def fit(trials, free, noise: dict, start_values: dict | None = None) -> Fit:
-    """Fit ``free`` (FreeParameter list) and each trial's initial values to all ``trials`` at
-    once; ``noise``: signal -> noise scale [m or Pa]; ``start_values``: name -> the value [SI]
-    the fit starts from (default each ``FreeParameter.start``: the global stage gives it). See
+    """Fit the free parameters and each trial's initial values to all ``trials`` at once. See
     the package docstring for the loss, scaling and standard errors.
 
     Unknowns z, each the normalised value (value - origin) / scale: the free parameters (origin
@@ -68,6 +66,30 @@ def fit(trials, free, noise: dict, start_values: dict | None = None) -> Fit:
     value, scale the noise scale). A trial's residuals depend on the free parameters and on its
     own initial values only; the Jacobian's sparsity says so, and the finite differences perturb
     one initial value of every trial at once.
+
+    Parameters
+    ----------
+    trials : list of Trial
+        The recorded trials (``loading.load_trial``).
+    free : list of FreeParameter
+        The parameters to fit, with their bounds [SI].
+    noise : dict
+        Signal -> noise scale [m or Pa].
+    start_values : dict, optional
+        Name -> the value [SI] the fit starts from (default each ``FreeParameter.start``; the
+        global stage gives its best start).
+
+    Returns
+    -------
+    Fit
+        Values and standard errors [SI], correlations, bounds reached, each trial's fitted
+        initial state [x m, v m/s, P1 Pa, P2 Pa, spool 1] with its errors [m or Pa], the cost,
+        the identifiability report and the optimiser's account (``seconds`` [s]).
+
+    Raises
+    ------
+    CalibrationError
+        A trial whose simulation is not finite at values the optimiser tries.
     """
     masks = [trial.masks() for trial in trials]
     rows = [sum(int(mask[s].sum()) for s in SIGNALS) for mask in masks]

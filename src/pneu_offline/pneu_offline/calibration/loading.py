@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+import pneu_recording as recording
 from pneu_contract.contract import DEFAULT_WATCHDOG_TIMEOUT, PAPER_VALVE, ValveRange
 from pneu_plant.kernel import MIN_PRESSURE
 from pneu_plant.model import PARAMETER_SPECS, TICK, PlantParams
-from pneu_recording import recording
 
 SIGNALS = ('x', 'P1', 'P2')
 STATE_COLUMN = {'x': 0, 'P1': 2, 'P2': 3}  # in the plant's state vector
@@ -116,11 +116,28 @@ class Trial:
     incomplete: str | None = None
 
     def masks(self) -> dict:
-        """Signal -> the samples where it was recorded."""
+        """Where each signal was recorded.
+
+        Returns
+        -------
+        dict
+            Signal (``SIGNALS``) -> boolean array over the samples, true where it was recorded.
+        """
         return {s: np.isfinite(self.measured[s]) for s in SIGNALS}
 
     def state0(self, values) -> np.ndarray:
-        """``y0`` with the fitted initial values ``values`` (one per ``initial``)."""
+        """``y0`` with the fitted initial values ``values``.
+
+        Parameters
+        ----------
+        values : sequence of float
+            One per ``initial`` entry, its signal's value [m or Pa abs].
+
+        Returns
+        -------
+        ndarray
+            The initial state [x m, v m/s, P1 Pa, P2 Pa, spool opening 1].
+        """
         y0 = self.y0.copy()
         for entry, value in zip(self.initial, values, strict=True):
             y0[STATE_COLUMN[entry.signal]] = value
@@ -144,7 +161,10 @@ def tick_voltages(t, u, n_ticks: int, delay: float = 0.0, centre: float = PAPER_
         From a state's stamp to its command taking effect [s].
     centre : float
         Voltage [V] that centres the valve: before the first command and after a gap longer
-        than ``watchdog_timeout`` [s].
+        than ``watchdog_timeout``.
+    watchdog_timeout : float
+        The driver contract's watchdog timeout [s]: a command older than this at a tick's
+        midpoint no longer holds.
 
     Returns
     -------
@@ -208,11 +228,32 @@ def _initial_values(measured: dict, y0: np.ndarray, stroke: float, noise: dict) 
 
 def load_trial(path, base: PlantParams, factors, noise: dict,
                command_delay: float = 0.0) -> Trial:
-    """Read one trial file and prepare its open-loop replay (see the module docstring).
+    """Read one trial file and prepare its open-loop replay (see the package docstring).
 
-    ``factors``: the design's factors (``pneu_analysis.design.Factor``); their values come
-    from the file's ``trial`` metadata. ``noise``: signal -> noise scale [m or Pa] (the bounds
-    of the fitted initial values). CalibrationError naming the file for anything missing.
+    Parameters
+    ----------
+    path : path-like
+        The trial's MCAP file.
+    base : PlantParams
+        The base set; the trial's factors replace their values.
+    factors : sequence of pneu_analysis.design.Factor
+        The design's factors; their values [the factor's unit] come from the file's ``trial``
+        metadata and are converted to SI with ``to_si``.
+    noise : dict
+        Signal -> noise scale [m or Pa] (the bounds of the fitted initial values).
+    command_delay : float
+        From a state's stamp to the command answering it taking effect [s].
+
+    Returns
+    -------
+    Trial
+        The trial, its commands held onto the 1 ms ticks [V, the paper's 0-5 V scale].
+
+    Raises
+    ------
+    CalibrationError
+        Naming the file: no metadata record, a factor missing or not a number, factors that
+        make no valid plant, fewer than 2 samples, no valve commands, no first position.
     """
     path = Path(path)
     try:
@@ -260,7 +301,21 @@ def load_trial(path, base: PlantParams, factors, noise: dict,
 
 
 def check_recording(trial: Trial, noise: dict) -> None:
-    """CalibrationError if the recording lies outside what the model can represent."""
+    """Refuse a recording that lies outside what the model can represent.
+
+    Parameters
+    ----------
+    trial : Trial
+        The trial (``load_trial``).
+    noise : dict
+        Signal -> noise scale [m or Pa]; the position may pass the stroke by 5 noise scales.
+
+    Raises
+    ------
+    CalibrationError
+        A recorded position beyond the stroke [m], or a chamber pressure at or below 0 Pa (not
+        absolute).
+    """
     x = trial.measured['x'][np.isfinite(trial.measured['x'])]
     stroke, margin = trial.params.stroke, 5.0 * noise['x']
     if x.min() < -margin or x.max() > stroke + margin:
@@ -280,10 +335,31 @@ def check_recording(trial: Trial, noise: dict) -> None:
 
 # -- the free parameters ----------------------------------------------------------------------
 def free_parameters(names, base: PlantParams, factors, bounds=None) -> list[FreeParameter]:
-    """Check the names to fit and give each its start value and bounds (module docstring).
+    """Check the names to fit and give each its start value and bounds (package docstring).
 
-    ``bounds``: name -> (low, high) [SI] narrowing the defaults. CalibrationError for an unknown
-    name (with the closest known one), a parameter that is not a real number, or a factor.
+    Parameters
+    ----------
+    names : sequence of str
+        The PlantParams names to fit (at least one, each once).
+    base : PlantParams
+        The base set: the start values [SI].
+    factors : sequence of pneu_analysis.design.Factor
+        The design's factors, which cannot be fitted.
+    bounds : dict, optional
+        Name -> (low, high) [SI] replacing the default bounds (``parse_bounds``).
+
+    Returns
+    -------
+    list of FreeParameter
+        In the order of ``names``: start [SI] (clamped into the bounds) and bounds [SI], the
+        latter narrowed by the cross-parameter rules.
+
+    Raises
+    ------
+    CalibrationError
+        An unknown name (with the closest known one), a factor, a whole number or a choice,
+        bounds of a parameter not fitted, two parameters of one cross rule, or no room left
+        between the bounds.
     """
     bounds = dict(bounds or {})
     set_by_trial = {f.parameter: f.name for f in factors}
@@ -350,7 +426,23 @@ def _cross_rule_bounds(free: list[FreeParameter], base: PlantParams) -> list[Fre
 
 
 def parse_bounds(items) -> dict:
-    """``NAME=LOW:HIGH`` items -> {name: (low, high)}, checked against the parameter's range."""
+    """The ``--bounds`` items, checked against each parameter's allowed range.
+
+    Parameters
+    ----------
+    items : list of str or None
+        ``NAME=LOW:HIGH`` items [SI units of the parameter].
+
+    Returns
+    -------
+    dict
+        {name: (low, high)} [SI].
+
+    Raises
+    ------
+    CalibrationError
+        An item not of that form, LOW not below HIGH, or bounds outside the range.
+    """
     bounds = {}
     for item in items or []:
         name, _, text = item.partition('=')

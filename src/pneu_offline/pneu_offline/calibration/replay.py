@@ -62,14 +62,43 @@ def simulate_many(trials, params, states0=None) -> list[np.ndarray]:
 
 
 def at_samples(trial: Trial, states: np.ndarray) -> dict:
-    """The model's signals at the measured stamps (linear between ticks): signal -> array."""
+    """The model's signals at the measured stamps (linear between ticks).
+
+    Parameters
+    ----------
+    trial : Trial
+        The trial (its stamps ``t`` [s]).
+    states : ndarray
+        Its model states at every tick (``simulate_many``), shape (ticks + 1, 5).
+
+    Returns
+    -------
+    dict
+        Signal -> array over the samples: ``x`` [m], ``P1`` and ``P2`` [Pa abs].
+    """
     grid = np.arange(states.shape[0]) * TICK
     return {s: np.interp(trial.t, grid, states[:, STATE_COLUMN[s]]) for s in SIGNALS}
 
 
 def trial_residuals(trial: Trial, states: np.ndarray, noise: dict, masks: dict) -> np.ndarray:
-    """Model (``states``, from ``simulate_many``) minus measurement over each signal's noise
-    scale, at the recorded samples."""
+    """Model minus measurement over each signal's noise scale, at the recorded samples.
+
+    Parameters
+    ----------
+    trial : Trial
+        The trial.
+    states : ndarray
+        Its model states at every tick (``simulate_many``).
+    noise : dict
+        Signal -> noise scale [m or Pa].
+    masks : dict
+        Signal -> the samples where it was recorded (``Trial.masks``).
+
+    Returns
+    -------
+    ndarray
+        The residuals [noise scales] of x, then P1, then P2.
+    """
     model = at_samples(trial, states)
     return np.concatenate([(model[s][masks[s]] - trial.measured[s][masks[s]]) / noise[s]
                            for s in SIGNALS])
@@ -77,8 +106,22 @@ def trial_residuals(trial: Trial, states: np.ndarray, noise: dict, masks: dict) 
 
 
 def trial_summary(trial: Trial, states: np.ndarray) -> dict:
-    """Residual RMS per signal [m, Pa] of the model's ``states`` (from ``simulate_many``), with
-    the states and the model at the samples."""
+    """How far the model's ``states`` are from the trial's measurements.
+
+    Parameters
+    ----------
+    trial : Trial
+        The trial.
+    states : ndarray
+        Its model states at every tick (``simulate_many``).
+
+    Returns
+    -------
+    dict
+        ``rms`` (signal -> residual RMS, x [m], P1 and P2 [Pa]; None for a signal never
+        recorded), ``states`` (as given) and ``model`` (``at_samples``: x [m], P1, P2 [Pa
+        abs]).
+    """
     model = at_samples(trial, states)
     rms = {}
     for signal in SIGNALS:
@@ -91,8 +134,28 @@ def trial_summary(trial: Trial, states: np.ndarray) -> dict:
 
 def check_followed(trial: Trial, params: PlantParams, summary: dict, noise: dict,
                    max_residual: float) -> None:
-    """CalibrationError if the fitted model leaves the physical range or misses ``trial`` by
-    more than ``max_residual`` noise scales (RMS)."""
+    """Refuse a fit whose model leaves the physical range or misses ``trial``.
+
+    Parameters
+    ----------
+    trial : Trial
+        The trial.
+    params : PlantParams
+        The trial's fitted set.
+    summary : dict
+        ``trial_summary`` of the trial at the fit.
+    noise : dict
+        Signal -> noise scale [m or Pa].
+    max_residual : float
+        Largest residual RMS per signal [noise scales].
+
+    Raises
+    ------
+    CalibrationError
+        A simulation that is not finite, a chamber pressure below ``VACUUM_FRACTION`` x
+        atmospheric or above ``OVERPRESSURE_FACTOR`` x the absolute supply pressure [Pa], or
+        a residual RMS above ``max_residual`` noise scales (the worst signal named).
+    """
     states = summary['states']
     if not np.all(np.isfinite(states)):
         raise CalibrationError(f'{trial.label}: the fitted model\'s simulation is not finite')

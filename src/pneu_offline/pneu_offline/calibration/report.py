@@ -37,6 +37,21 @@ def parameters_yaml(params: PlantParams, fitted: Fit, files) -> str:
 
     The factors in it are the base set's (the design centre by default): harmless, since the
     experiment and ``batch`` set them per trial, and they keep the file a complete base set.
+
+    Parameters
+    ----------
+    params : PlantParams
+        The calibrated set: the base set with the fitted values.
+    fitted : Fit
+        The fit, for the header's fitted values, standard errors and starts [SI].
+    files : list of str
+        The trial files, listed in the header.
+
+    Returns
+    -------
+    str
+        The file's text: a comment header, then ``/**: ros__parameters:`` with every field
+        [SI].
     """
     lines = ['# Plant parameters calibrated by `ros2 run pneu_offline calibrate` on '
              f'{len(files)} trial(s):']
@@ -53,7 +68,19 @@ def parameters_yaml(params: PlantParams, fitted: Fit, files) -> str:
 
 
 def trial_figure(trial: Trial, start: dict, fitted: dict, path: Path) -> None:
-    """Measured, start and fitted x, P1, P2 of one trial (PNG)."""
+    """Measured, start and fitted x [mm], P1, P2 [kPa abs] of one trial over time [s] (PNG).
+
+    Parameters
+    ----------
+    trial : Trial
+        The trial (its measurements, label and factors).
+    start : dict
+        ``replay.trial_summary`` of the trial at the start values.
+    fitted : dict
+        ``replay.trial_summary`` of the trial at the fit.
+    path : pathlib.Path
+        The PNG to write.
+    """
     import matplotlib
 
     matplotlib.use('Agg')
@@ -79,7 +106,21 @@ def trial_figure(trial: Trial, start: dict, fitted: dict, path: Path) -> None:
 
 
 def report_html(result: dict, figures: list[str]) -> str:
-    """``calibration.html``: the fit in tables, the traces as the PNGs beside it."""
+    """``calibration.html``: the fit in tables, the traces as the PNGs beside it.
+
+    Parameters
+    ----------
+    result : dict
+        What ``calibration.json`` holds (``write_outputs``).
+    figures : list of str
+        The file names of the trials' PNGs, in the same folder.
+
+    Returns
+    -------
+    str
+        The HTML page: fitted parameters [SI], identifiability, global stage, correlations,
+        residual RMS [m, Pa] overall and per trial, method and traces.
+    """
     parameters = [{'parameter': name, 'value': entry['value'],
                    'standard error': entry['standard_error'], 'unit': entry['unit'],
                    'start': entry['start'], 'low': entry['low'], 'high': entry['high'],

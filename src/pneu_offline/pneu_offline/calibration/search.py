@@ -65,7 +65,14 @@ class Search:
     seconds: float
 
     def agreement(self) -> str:
-        """The starts' agreement in words, for messages."""
+        """The starts' agreement in words, for messages.
+
+        Returns
+        -------
+        str
+            That the starts agreed (more than one ended at the best cost and there is no close
+            second minimum) or disagreed, with the count within 1 % of the best cost.
+        """
         n = len(self.starts)
         if self.within_1_percent > 1 and self.second is None:
             return (f'the global stage\'s {n} starts agreed ({self.within_1_percent} ended at the '

@@ -37,7 +37,20 @@ class FolderError(ValueError):
 
 
 def claim(out: Path, ctx: Context) -> None:
-    """Tie ``out`` to the spec: write ``spec.json``, or check that it holds this very spec."""
+    """Tie ``out`` to the spec: write ``spec.json``, or check that it holds this very spec.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        The sweep folder (its ``samples/`` is created with ``spec.json``).
+    ctx : Context
+        The spec's shared inputs; ``ctx.spec.canonical()`` is what ``spec.json`` holds.
+
+    Raises
+    ------
+    FolderError
+        ``out`` holds a sweep of another spec (the message names the keys that differ).
+    """
     spec = json_safe(ctx.spec.canonical())
     path = out / SPEC_FILE
     if path.exists():
@@ -73,8 +86,21 @@ def finished(out: Path) -> set:
 
 
 def write_part(out: Path, table: pd.DataFrame) -> int:
-    """Write one finished chunk as ``part-<first>-<last>.parquet``, atomically; return its
-    row count."""
+    """Write one finished chunk as ``part-<first>-<last>.parquet``, atomically (a temporary
+    file renamed into place).
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        The sweep folder.
+    table : pandas.DataFrame
+        The chunk's rows (``evaluate.frame``), with their ``sample`` indices.
+
+    Returns
+    -------
+    int
+        The rows written.
+    """
     first, last = int(table['sample'].min()), int(table['sample'].max())
     path = out / PARTS / f'part-{first:09d}-{last:09d}.parquet'
     scratch = path.with_suffix('.tmp')
@@ -112,9 +138,17 @@ class Progress:
         self.interval = interval
 
     def restart(self) -> None:
+        """Start the rate's and the ETA's clock again (after the cluster has started)."""
         self.start = self.last = time.monotonic()
 
     def update(self, count: int) -> None:
+        """Count finished samples and show the progress when it is due.
+
+        Parameters
+        ----------
+        count : int
+            Samples just finished.
+        """
         self.done += count
         self.new += count
         now = time.monotonic()
@@ -128,12 +162,26 @@ class Progress:
                   file=self.stream, flush=True)
 
     def close(self) -> None:
+        """End the rewritten progress line on a terminal."""
         if self.tty:
             print(file=self.stream)
 
 
 def chunks(todo, size: int) -> list:
-    """Consecutive runs of ``todo`` (sorted samples), each at most ``size`` long."""
+    """Consecutive runs of ``todo`` (sorted samples), each at most ``size`` long.
+
+    Parameters
+    ----------
+    todo : list of int
+        The samples to run, sorted.
+    size : int
+        Samples per chunk.
+
+    Returns
+    -------
+    list of list of int
+        The chunks, in order.
+    """
     return [todo[i:i + size] for i in range(0, len(todo), size)]
 
 
@@ -177,7 +225,21 @@ def numba_threads(client) -> dict:
 @contextlib.contextmanager
 def client_for(workers: int | None, scheduler: str | None):
     """A Dask client: of the cluster at ``scheduler``, or of a new ``LocalCluster`` of
-    ``workers`` single-threaded processes (default: one per core), closed on exit."""
+    ``workers`` single-threaded processes (default: one per core), closed on exit.
+
+    Parameters
+    ----------
+    workers : int or None
+        Processes of the new ``LocalCluster`` (None or 0: one per core); ignored with
+        ``scheduler``.
+    scheduler : str or None
+        Address of an existing Dask scheduler (``tcp://host:8786``).
+
+    Yields
+    ------
+    distributed.Client
+        The client, open for the ``with`` block.
+    """
     from distributed import Client, LocalCluster
 
     if scheduler:

@@ -79,10 +79,21 @@ def context(spec: Spec) -> Context:
 def columns(spec: Spec, factor_names) -> dict:
     """{column: pandas dtype} of the dataset, in order.
 
-    ``sample``; each uncertain parameter [SI]; ``C_<response>_<factor>`` [%] (the %C of the
-    main-effects ANOVA); ``holds_<conclusion>``; ``settled`` (trials); ``fmax_median_dev`` and
-    ``fmax_max_dev`` (|rig / Table 4 - 1| over Table 4's consistent rows, [1]); ``error`` (why
-    the sample's plant is invalid, empty otherwise).
+    Parameters
+    ----------
+    spec : Spec
+        The sweep's spec (its uncertain parameters).
+    factor_names : sequence of str
+        The design's factors.
+
+    Returns
+    -------
+    dict
+        {column: pandas dtype}: ``sample``; each uncertain parameter [SI] (``object`` for a
+        choice of names); ``C_<response>_<factor>`` [%] (the %C of the main-effects ANOVA);
+        ``holds_<conclusion>`` (boolean); ``settled`` (trials); ``fmax_median_dev`` and
+        ``fmax_max_dev`` (|rig / Table 4 - 1| over Table 4's consistent rows, [1]); ``error``
+        (why the sample's plant is invalid, empty otherwise).
     """
     found = {'sample': 'int64'}
     for parameter in spec.parameters:
@@ -156,7 +167,22 @@ def _finite(value) -> float:
 
 
 def frame(rows, spec: Spec, factor_names) -> pd.DataFrame:
-    """The rows as a DataFrame of the dataset's columns and types (every part alike)."""
+    """The rows as a DataFrame of the dataset's columns and types (every part alike).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Dataset rows (``evaluate``).
+    spec : Spec
+        The sweep's spec.
+    factor_names : sequence of str
+        The design's factors.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The rows, with the columns and dtypes of ``columns`` (units as there).
+    """
     types = columns(spec, factor_names)
     return pd.DataFrame(rows, columns=list(types)).astype(types)
 

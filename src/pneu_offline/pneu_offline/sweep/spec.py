@@ -70,7 +70,18 @@ class Uncertain:
     high: float
 
     def value(self, u: float):
-        """The parameter value [SI] at the unit-cube coordinate ``u`` in [0, 1)."""
+        """The parameter value at the unit-cube coordinate ``u`` (the inverse CDF).
+
+        Parameters
+        ----------
+        u : float
+            The coordinate, in [0, 1) [1].
+
+        Returns
+        -------
+        float or object
+            The value [the parameter's SI unit], or one of the choices.
+        """
         if self.distribution == 'choice':
             return self.args[min(int(u * len(self.args)), len(self.args) - 1)]
         if self.distribution == 'uniform':
@@ -105,18 +116,39 @@ class Spec:
             else self.samples
 
     def canonical(self) -> dict:
-        """The spec as plain data (what ``spec.json`` of a sweep folder holds)."""
+        """The spec as plain data (what ``spec.json`` of a sweep folder holds).
+
+        Returns
+        -------
+        dict
+            The fields (``setpoint`` [m], ``duration`` [s], ...) with ``parameters`` as a tuple
+            of dicts (``name``, ``distribution``, ``args``, ``low``, ``high`` [SI]).
+        """
         return dataclasses.asdict(self)
 
     def salib_problem(self) -> dict:
-        """SALib's problem on the unit cube, one variable per uncertain parameter."""
+        """SALib's problem on the unit cube, one variable per uncertain parameter.
+
+        Returns
+        -------
+        dict
+            ``num_vars``, ``names`` (an array of the parameters' names) and ``bounds`` ([0, 1]
+            [1] for each).
+        """
         # names as an array: SALib 1.5 hands them to pd.unique, which pandas 3 refuses a list.
         return {'num_vars': len(self.parameters),
                 'names': np.array([p.name for p in self.parameters]),
                 'bounds': [[0.0, 1.0]] * len(self.parameters)}
 
     def unit_draws(self) -> np.ndarray:
-        """The unit-cube points of every sample, shape (rows, k)."""
+        """The unit-cube points of every sample.
+
+        Returns
+        -------
+        ndarray
+            Shape (rows, k), k the uncertain parameters, each coordinate in [0, 1) [1]:
+            Saltelli's sample for ``sobol``, else one seeded generator per sample.
+        """
         k = len(self.parameters)
         if self.method == 'sobol':
             from SALib.sample import sobol  # late: only a Sobol study needs SALib's sampler
@@ -127,7 +159,18 @@ class Spec:
                          for i in range(self.samples)]).reshape(self.samples, k)
 
     def values(self, unit_row) -> dict:
-        """{parameter: value [SI]} of one sample's unit-cube point."""
+        """The values of one sample's unit-cube point.
+
+        Parameters
+        ----------
+        unit_row : sequence of float
+            One coordinate in [0, 1) [1] per uncertain parameter.
+
+        Returns
+        -------
+        dict
+            {parameter: value [SI]} (``Uncertain.value``).
+        """
         return {p.name: p.value(float(u)) for p, u in zip(self.parameters, unit_row,
                                                            strict=True)}
 
@@ -261,7 +304,23 @@ def parse(document, folder: Path) -> Spec:
 
 
 def load(path) -> Spec:
-    """The checked spec of a YAML file (``parse``); SpecError naming the file and key."""
+    """The checked spec of a YAML file (``parse``).
+
+    Parameters
+    ----------
+    path : path-like
+        The spec's YAML file; relative paths in it are taken from its folder.
+
+    Returns
+    -------
+    Spec
+        The checked spec, paths absolute.
+
+    Raises
+    ------
+    SpecError
+        A file that cannot be read or a spec that cannot be run, naming the file and key.
+    """
     path = Path(path)
     try:
         document = yaml.safe_load(path.read_text())

@@ -68,9 +68,26 @@ def quantiles(values: pd.Series) -> dict:
 
 def sobol_indices(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     """First-order and total Sobol indices of each unknown on the named factor's %C of each
-    response (``NAMED_FACTOR``), with 95 % confidence half widths; ``decides`` is the unknown
-    of the largest total index. A response with a missing value in any sample has none (the
-    Saltelli estimator needs every row), with the reason."""
+    response (``NAMED_FACTOR``), with 95 % confidence half widths.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The dataset of a Sobol sweep (``engine.read_dataset``), in Saltelli's row order.
+    spec : Spec
+        The sweep's spec (``method: sobol``).
+    factor_names : sequence of str
+        The design's factors; a response whose named factor is not among them is left out.
+
+    Returns
+    -------
+    dict
+        {response: entry}: ``output`` (the column, ``C_<response>_<factor>`` [%]), ``S1``,
+        ``S1_conf``, ``ST``, ``ST_conf`` ({unknown: index [1]}) and ``decides`` (the unknown
+        of the largest total index). A response with a missing value in any sample has
+        ``output`` and ``why_none`` (the reason) instead: the Saltelli estimator needs every
+        row.
+    """
     from SALib.analyze import sobol  # late: only a Sobol study needs it
 
     found = {}
