@@ -261,12 +261,15 @@ check_cpuset() {
     log "--cpuset-cpus 1: the node's process may run on cores $cpus"
 }
 
+# Every package's own tests as colcon runs them, less those marked slow (whole designs, the
+# stiff-solver references): make test runs those on the host, and CI's time is bounded.
 colcon_test() {
     pm run --rm --label "pneu-image-test=$RUN_ID" --network host --user rig \
         --ulimit "nofile=$NOFILE:$NOFILE" --ulimit nproc=32768:32768 \
         --env "ROS_DOMAIN_ID=$((DOMAIN - 1))" --env FASTDDS_BUILTIN_TRANSPORTS=UDPv4 \
         --env ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET --env ROS_STATIC_PEERS=127.0.0.1 \
         "$IMAGE" bash -c 'cd /ws && colcon test --event-handlers console_direct- \
+            --pytest-args -m "not slow" \
             > /tmp/colcon.log 2>&1 || { tail -30 /tmp/colcon.log; exit 1; }
             # colcon test exits 0 whatever the tests did: test-result says how they went.
             colcon test-result --all --verbose > /tmp/result.log; status=$?

@@ -136,6 +136,7 @@ def test_a_dead_plant_ends_the_experiment_clearly(tmp_path):
     start = time.monotonic()
     run = subprocess.run(['ros2', 'run', 'pneu_experiment', 'experiment', '--ros-args',
                           '-p', 'plant_node:=no_such_plant', '-p', 'peer_timeout:=1.0',
+                          '-p', 'startup_timeout:=1.0',  # the start-up wait is under test
                           '-p', f'results_dir:={tmp_path}', '-p', 'analyze:=false'],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 3

@@ -204,3 +204,48 @@ def test_a_killed_launcher_leaves_no_node_and_the_same_command_finishes_the_run(
     table = pd.read_csv(results / 'trials.csv')
     assert sorted(table['trial']) == [1, 2, 3, 4] and (table['status'] == 'ok').all(), table
     print(f'nodes gone {gone_after:.2f} s after the launcher was killed')
+
+
+@pytest.mark.graph
+@pytest.mark.usefixtures('own_ros_domain')
+def test_a_power_cut_mid_run_resumes_with_each_trial_once_and_every_record_readable(tmp_path):
+    """SIGKILL of the launcher and every node at once (no node says goodbye to the graph: their
+    endpoints stay until their lease ends), then the same command: the run resumes."""
+    import pneu_recording as recording
+
+    results = tmp_path / 'r'
+    command = [sys.executable, str(LAUNCHER), '--results', str(results),
+               '--design', str(four_runs(tmp_path / 'design.csv')), '--duration', '0.5',
+               '--realtime-priority', '0']
+    seen = set()
+    with (tmp_path / 'launcher.log').open('w') as output:
+        launcher = subprocess.Popen(command, stdout=output, stderr=subprocess.STDOUT,
+                                    start_new_session=True)
+        try:
+            assert wait_until(lambda: seen.update(descendants(launcher.pid))
+                              or trials_done(results) >= 2 or launcher.poll() is not None,
+                              timeout=300.0, period=0.02)
+            assert launcher.poll() is None, (tmp_path / 'launcher.log').read_text()
+            seen |= descendants(launcher.pid)
+            for pid in (launcher.pid, *seen):  # the power cut
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            launcher.wait(timeout=10.0)
+            assert wait_until(lambda: not any(alive(pid) for pid in seen), timeout=10.0)
+        finally:
+            for pid in seen:
+                if alive(pid):
+                    os.kill(pid, signal.SIGKILL)
+    assert trials_done(results) < 4  # cut mid-run
+    again = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert again.returncode in (ExitStatus.OK, ExitStatus.ANALYSIS_FAILED), \
+        again.stdout + again.stderr
+    table = pd.read_csv(results / 'trials.csv')
+    assert sorted(table['trial']) == [1, 2, 3, 4] and (table['status'] == 'ok').all(), table
+    files = sorted((results / 'mcap').glob('*.mcap'))
+    assert [f.name for f in files] == [f'trial_{n:02d}.mcap' for n in (1, 2, 3, 4)]
+    for path in files:  # every record readable, none left half-written
+        recording.read_trial(path)
+    assert not list((results / 'mcap').glob('*.partial'))

@@ -11,13 +11,12 @@ QoS:
   millisecond later).
 * the controller reads the state with depth 1 (``LATEST_QOS``): it answers the newest state, not
   a queue of stale ones.
-* a recorder subscribes best effort with a deep queue (``recording_qos``), whatever is offered.
-  Measured (bench/bench_realtime.py, 2 cores): reliable recorder subscriptions to the 1 kHz
-  streams (as rosbag2 would choose for reliable publishers) make the plant's and controller's
-  middleware threads handle the recorder's heartbeats and acknowledgements in the loop: with
-  them 99.75 % of the states were answered, tick period error p99 0.8 ms, loop latency p99
-  1.8 ms; best effort: 100 %, 0.24 ms, 0.91 ms. A sample lost on the way (none seen on this
-  machine) leaves the trial's record incomplete, and the experiment runs the trial again.
+* a recorder subscribes best effort with a deep queue (``recording_qos``), whatever is offered,
+  in realtime and on a physical rig: reliable recorder subscriptions to the 1 kHz streams (as
+  rosbag2 would choose for reliable publishers) make the plant's and controller's middleware
+  threads handle the recorder's heartbeats and acknowledgements in the loop, which broke its
+  answered fraction and latency in bench/bench_realtime.py. A sample lost on the way leaves the
+  trial's record incomplete, and the experiment runs the trial again.
 * lockstep on the emulator: the recorder subscribes reliably (``recording_qos(...,
   reliable=True)``) and acknowledges what it holds on ``RECORDED_TOPIC`` (reliable, keep last 1:
   only the newest acknowledgement matters); the plant runs at most its ``record_window`` ahead,

@@ -238,8 +238,12 @@ class ExperimentNode(Node):
             raise OwnStallError(f'the experiment itself did not listen for {pause:.3f} s{at}')
         if silent:
             driver = ', '.join(self.peers.publishers(STATE)) or self.rig.driver_label
+            acked = recorder.acknowledged_ns  # lockstep: the plant may be waiting for the recorder
+            waiting = ('' if acked is None or record is None else
+                       f'; the recorder acknowledged up to t = '
+                       f'{(acked - record.start_ns) * 1e-9:.3f} s')
             raise PeerLostError('driver', f'{driver} stopped publishing{at} (no state for '
-                                          f'{limit:g} s)')
+                                          f'{limit:g} s{waiting})')
         raise PeerLostError('controller', f'{self.settings["controller_node"]} stopped '
                                           f'answering{at} (no valid answer for {limit:g} s)')
 

@@ -140,6 +140,11 @@ class Recorder:
             self._ack_publisher.publish(messages.time_message(held_ns))
             self._acked = (held_ns, now)
 
+    @property
+    def acknowledged_ns(self) -> int | None:
+        """The newest stamp [ns] acknowledged to the plant (None: none, or no window)."""
+        return self._acked[0] if self._ack_publisher is not None else None
+
     def open(self, start_ns: int, duration: float, grid_topics=()) -> TrialRecord:
         """Open the trial window [start_ns, start_ns + duration) [ns, s]; ``grid_topics``: the
         streams whose ticks the acknowledgements wait for (lockstep)."""
