@@ -8,7 +8,9 @@ Measures, one after the other on this machine:
    SingleThreadedExecutor (``executor``, rclpy's usual way);
 2. plant + controller alone (lockstep, a setpoint published): ticks per second from the plant's
    /diagnostics ('state rate [Hz]'), median over the periods;
-3. the experiment recording a design (as ``make run``, ``analyze:=false``): ticks per second
+3. the experiment recording a design (as ``make run``, ``analyze:=false``), and again with a
+   recorder window the plant never reaches (``record_window:=10.0``: the cost of the lossless
+   lockstep's holds is the difference): ticks per second
    as recorded (each trial's states over the recorder's receive times of its first and last
    state, from the MCAP files; the plant runs on past a window while the recorder catches up,
    so its own rate can be higher), the plant's rate while it ticks, and plant time over the
@@ -302,11 +304,30 @@ def main(argv=None):
               f'{ticking:.0f}/s; {trials} trials x {options.duration:g} s = {plant_time:g} s of '
               f'plant time in {wall:.1f} s: {plant_time / wall:.2f} x real time  '
               f'(load {load()})')
+        # The recorder window's cost: the same run with a window the plant never reaches
+        # (its holds removed; the acknowledgements still flow).
+        # Without the holds the plant may outrun the recorder: trials then fail as incomplete
+        # (exit 4), which is the window's point; their count is reported, not an error.
+        status, wall_open, output, _ = experiment_on_graph(
+            'lockstep', log, [*plant_args, '-p', 'record_window:=10.0'], controller_args,
+            design, options.duration, folder / 'results_open', diagnostics)
+        if status not in (0, 4):
+            print(output[-3000:])
+            raise SystemExit(f'experiment (open window) exited with {status}')
+        open_table = pd.read_csv(folder / 'results_open' / 'trials.csv')
+        open_failed = int(open_table['status'].str.startswith('failed').sum())
+        open_rate = statistics.median(recorded_rates(folder / 'results_open' / 'mcap'))
+        print(f'recorder window: {plant_time / wall:.2f} x real time with the 0.1 s window, '
+              f'{plant_time / wall_open:.2f} x with a 10 s one the plant never reaches; as '
+              f'recorded {rate:.0f} against {open_rate:.0f} ticks/s; without the holds '
+              f'{open_failed} of {len(open_table)} trials failed  (load {load()})')
     finally:
         log.close()
         diagnostics.close()
     return {'floor': floor, 'alone': alone_rate, 'recorded': rate, 'ticking': ticking,
-            'real_time': plant_time / wall, 'load': load()}
+            'real_time': plant_time / wall, 'real_time_open_window': plant_time / wall_open,
+            'recorded_open_window': open_rate, 'failed_open_window': open_failed,
+            'trials': trials, 'load': load()}
 
 
 if __name__ == '__main__':

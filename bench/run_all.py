@@ -222,7 +222,12 @@ def lockstep_lines(lock: dict) -> list[str]:
             f'objects (target >= 0.8)',
             f'- with the experiment recording: {lock["recorded"]:.0f} ticks/s as recorded = '
             f'{lock["recorded"] / lock["floor"]["waitset"]:.2f} x; {lock["real_time"]:.2f} x '
-            'real time']
+            'real time',
+            f'- the recorder window (lossless lockstep): {lock["real_time"]:.2f} x real time '
+            f'with the 0.1 s window, {lock["real_time_open_window"]:.2f} x with one the plant '
+            f'never reaches ({lock["recorded"]:.0f} against '
+            f'{lock["recorded_open_window"]:.0f} ticks/s as recorded); without its holds '
+            f'{lock["failed_open_window"]} of {lock["trials"]} trials failed']
 
 
 def graph_block(figures: dict) -> list[str]:

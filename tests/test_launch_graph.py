@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import launch_graph
 import pandas as pd
@@ -163,6 +164,30 @@ def trials_done(results) -> int:
         return 0
 
 
+def start_until_trials(command, log_path, trials: int):
+    """Start the launcher ``command``; return (process, the pids of all its descendants seen)
+    once ``trials`` trials are in the results (the folder after ``--results``)."""
+    results = Path(command[command.index('--results') + 1])
+    seen = set()
+    output = log_path.open('w')
+    launcher = subprocess.Popen(command, stdout=output, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    output.close()
+    # Generous: a cold machine compiles and discovers slowly; the kill needs only a trial.
+    assert wait_until(lambda: seen.update(descendants(launcher.pid))
+                      or trials_done(results) >= trials or launcher.poll() is not None,
+                      timeout=300.0, period=0.02)
+    assert launcher.poll() is None, log_path.read_text()
+    seen |= descendants(launcher.pid)
+    return launcher, seen
+
+
+def kill_leftovers(pids) -> None:
+    for pid in pids:
+        if alive(pid):
+            os.kill(pid, signal.SIGKILL)
+
+
 @pytest.mark.graph
 @pytest.mark.usefixtures('own_ros_domain')
 def test_a_killed_launcher_leaves_no_node_and_the_same_command_finishes_the_run(tmp_path):
@@ -172,28 +197,17 @@ def test_a_killed_launcher_leaves_no_node_and_the_same_command_finishes_the_run(
     command = [sys.executable, str(LAUNCHER), '--results', str(results),
                '--design', str(four_runs(tmp_path / 'design.csv')), '--duration', '0.5',
                '--realtime-priority', '0']
-    seen = set()
-    with (tmp_path / 'launcher.log').open('w') as output:
-        launcher = subprocess.Popen(command, stdout=output, stderr=subprocess.STDOUT,
-                                    start_new_session=True)
-        try:
-            # Generous: a cold machine compiles and discovers slowly; the kill needs only a trial.
-            assert wait_until(lambda: seen.update(descendants(launcher.pid))
-                              or trials_done(results) >= 1 or launcher.poll() is not None,
-                              timeout=300.0, period=0.02)
-            assert launcher.poll() is None, (tmp_path / 'launcher.log').read_text()
-            seen |= descendants(launcher.pid)
-            assert len(seen) >= 3  # plant, controller, experiment (each one process)
-            launcher.send_signal(signal.SIGKILL)
-            launcher.wait(timeout=10.0)
-            killed = time.monotonic()
-            assert wait_until(lambda: not any(alive(pid) for pid in seen), timeout=10.0), \
-                [open(f'/proc/{pid}/cmdline').read() for pid in seen if alive(pid)]
-            gone_after = time.monotonic() - killed
-        finally:
-            for pid in seen:
-                if alive(pid):
-                    os.kill(pid, signal.SIGKILL)
+    launcher, seen = start_until_trials(command, tmp_path / 'launcher.log', 1)
+    try:
+        assert len(seen) >= 3  # plant, controller, experiment (each one process)
+        launcher.send_signal(signal.SIGKILL)
+        launcher.wait(timeout=10.0)
+        killed = time.monotonic()
+        assert wait_until(lambda: not any(alive(pid) for pid in seen), timeout=10.0), \
+            [open(f'/proc/{pid}/cmdline').read() for pid in seen if alive(pid)]
+        gone_after = time.monotonic() - killed
+    finally:
+        kill_leftovers(seen)
     assert trials_done(results) < 4  # killed mid-run
     # The same command again: nothing of the killed graph is in its way.
     again = subprocess.run(command, capture_output=True, text=True, timeout=600)
@@ -217,27 +231,17 @@ def test_a_power_cut_mid_run_resumes_with_each_trial_once_and_every_record_reada
     command = [sys.executable, str(LAUNCHER), '--results', str(results),
                '--design', str(four_runs(tmp_path / 'design.csv')), '--duration', '0.5',
                '--realtime-priority', '0']
-    seen = set()
-    with (tmp_path / 'launcher.log').open('w') as output:
-        launcher = subprocess.Popen(command, stdout=output, stderr=subprocess.STDOUT,
-                                    start_new_session=True)
-        try:
-            assert wait_until(lambda: seen.update(descendants(launcher.pid))
-                              or trials_done(results) >= 2 or launcher.poll() is not None,
-                              timeout=300.0, period=0.02)
-            assert launcher.poll() is None, (tmp_path / 'launcher.log').read_text()
-            seen |= descendants(launcher.pid)
-            for pid in (launcher.pid, *seen):  # the power cut
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            launcher.wait(timeout=10.0)
-            assert wait_until(lambda: not any(alive(pid) for pid in seen), timeout=10.0)
-        finally:
-            for pid in seen:
-                if alive(pid):
-                    os.kill(pid, signal.SIGKILL)
+    launcher, seen = start_until_trials(command, tmp_path / 'launcher.log', 2)
+    try:
+        for pid in (launcher.pid, *seen):  # the power cut
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        launcher.wait(timeout=10.0)
+        assert wait_until(lambda: not any(alive(pid) for pid in seen), timeout=10.0)
+    finally:
+        kill_leftovers(seen)
     assert trials_done(results) < 4  # cut mid-run
     again = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert again.returncode in (ExitStatus.OK, ExitStatus.ANALYSIS_FAILED), \
