@@ -21,9 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pneu_analysis.jsonsafe import json_safe
+from pneu_contract import graph
 from pneu_experiment.judge import judge
 from pneu_experiment.peers import GRAPH_SETTLE, OwnStallError, PeerError, PeerLostError
-from pneu_experiment.recorder import COMMAND, PERIOD_NS
+from pneu_experiment.recorder import COMMAND, PERIOD_NS, STATE
 from pneu_experiment.rigs import decode_state
 from pneu_runtime.params import StartupError
 from pneu_runtime.program import settle_memory, stop_signals_interrupt
@@ -238,15 +239,14 @@ class Sequencer:
         node.rig.tail(record, last_ns)
 
     def check_commanders(self) -> None:
-        """A second commander of the valve fails the trial at once, naming it."""
+        """A second commander of the valve fails the trial at once, naming it (the one-rig
+        rule of ``pneu_contract.graph``, for the commanders alone)."""
         node = self.node
-        commanders = node.peers.publishers(COMMAND)
-        controller = node.peer_names()[0]
-        others = [c for c in commanders if c != controller]
-        if others:
-            raise PeerLostError('controller', f'{len(commanders)} nodes publish '
-                                              f'{node.recorder.resolved[COMMAND]}: '
-                                              f'{", ".join(commanders)}')
+        resolved = node.recorder.resolved
+        problems = graph.rig_problems([], node.peers.publishers(COMMAND), [], resolved[STATE],
+                                      resolved[COMMAND], commander=node.peer_names()[0])
+        if problems:
+            raise PeerLostError('controller', '; '.join(problems))
 
     def await_diagnostics(self) -> None:
         """Wait (up to two diagnostics periods) for the driver's diagnostics sent after the

@@ -146,3 +146,14 @@ def test_the_operator_is_told_the_settings_once_per_change(physical, capfd):
     assert log.count('operator: set the load to 3 kg, set the supply to 0.2 MPa, fit the 6 mm '
                      'cylinder') == 1
     assert log.count('fit the 25 mm cylinder') == 1
+
+
+def test_a_second_commander_fails_the_trial_naming_both(node, monkeypatch):
+    from pneu_experiment.peers import PeerLostError
+
+    monkeypatch.setattr(node.peers, 'publishers', lambda topic: ['/controller', '/controller_old'])
+    with pytest.raises(PeerLostError, match='two nodes publish /valve/command: /controller, '
+                                            '/controller_old; only /controller may command'):
+        sequencer(node).check_commanders()
+    monkeypatch.setattr(node.peers, 'publishers', lambda topic: ['/controller'])
+    sequencer(node).check_commanders()  # the controller alone: nothing to say
