@@ -90,7 +90,11 @@ def test_a_second_plant_in_the_graph_is_refused_naming_both(rig, tmp_path):
         assert run.returncode == 2, run.stdout + run.stderr
         assert 'two nodes publish /piston/joint_states: /plant, /plant; stop the other rig ' \
                'first' in run.stderr
-        assert not (tmp_path / 'results' / 'trials.csv').exists()  # before any trial
+        # Before any trial: at start-up, or (found late on a loaded machine) before trial 1,
+        # when the table has its header but no row.
+        table = tmp_path / 'results' / 'trials.csv'
+        assert not table.exists() or pd.read_csv(table).empty
+        assert not list((tmp_path / 'results').glob('mcap/*'))
     finally:
         stop(second)
 

@@ -27,6 +27,7 @@ from pneu_contract.parameters import valve_range
 from pneu_experiment import provenance
 from pneu_experiment.parameters import PARAMS, PROGRAM
 from pneu_experiment.peers import (
+    DISCOVERY_TIME,
     GRAPH_SETTLE,
     ControllerClient,
     OwnStallError,
@@ -124,6 +125,7 @@ class ExperimentNode(Node):
                   else f'a driver publishing {self.recorder.resolved[STATE]}')
         self.peers.wait_until(lambda: self.node_publishes(STATE), driver)
         self.controller.wait_ready()
+        self.peers.spin_for(DISCOVERY_TIME - (time.monotonic() - self.peers.started))
         self.check_one_rig(settle=GRAPH_SETTLE)
         self.rig.connect(self.recorder)
         self.peers.wait_until(lambda: self.recorder.latest_state is not None,

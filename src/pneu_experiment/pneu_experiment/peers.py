@@ -25,6 +25,10 @@ from pneu_runtime.scheduling import scheduling_params
 # [s] a killed rig's endpoints leave the graph within its participants' 5 s lease
 # (pneu_runtime/config/fastdds.xml)
 GRAPH_SETTLE = 6.0
+# [s] how long after start-up the graph is complete enough to judge "one rig": nodes that were
+# there before are announced within 1 s (fastdds.xml) and their endpoints follow; on a loaded
+# machine a check made sooner saw one of two plants (the second was found before trial 1).
+DISCOVERY_TIME = 3.0
 RETRY_ASK = 2.0  # [s] a lost controller's unanswered reset is asked again after this
 PAUSES_KEPT = 2000  # loop passes whose gaps are kept (seconds' worth at 1 kHz)
 # Parameters of the peers that do not change a trial: how a node starts, is scheduled and waits
@@ -67,6 +71,7 @@ class Peers:
         self.node = node
         self.loop = loop
         self.timeout = timeout
+        self.started = time.monotonic()  # [s] when the node joined the graph
         self._last_pass = None  # [s] monotonic, when the previous pass ended
         self._asked = 0.0  # [s] the previous pass's own wait
         # (end of a pass [s], how much longer than asked it took [s]): the loop's own pauses
