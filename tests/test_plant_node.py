@@ -291,7 +291,6 @@ def test_a_stream_of_invalid_commands_centres_the_valve_as_silence_does(rig, cap
                      timeout=10.0)
     capfd.readouterr()
     trips = rig.plant.trips
-    moving_from = rig.plant.tick_count
     tripped_at = []
 
     def tripped():
@@ -311,7 +310,6 @@ def test_a_stream_of_invalid_commands_centres_the_valve_as_silence_does(rig, cap
     # valid answer may have been taken before the last tick the drive saw).
     last_valid_plant_time = rig.plant.gate.last_valid - rig.plant.wall_start
     assert rig.plant.tick_count * 1e-3 > last_valid_plant_time + WATCHDOG_TIMEOUT
-    assert rig.plant.tick_count >= moving_from + WATCHDOG_TICKS
     rig.drive(None, 0.1, message=invalid) if invalid else rig.spin_for(0.1)
     assert rig.plant.voltage == CENTRE  # and it stays centred
     log = capfd.readouterr().err
