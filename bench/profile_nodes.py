@@ -18,7 +18,10 @@ thread is read around each (``time.thread_time``; the wrappers add about 1 us a 
   event and discovery threads).
 
 Each is reported per tick (plant: physics steps; controller: states answered) over the
-experiment's run after a warm-up, beside the experiment's own CPU per tick (from /proc).
+experiment's run after a warm-up. The experiment runs instrumented too, counted inside its trial
+windows only (a tick: a state recorded): ``take`` as above, ``wait`` also the loop's sleeps
+between the recorder's batches, ``work`` the recording itself (``Recorder.add``), ``python``
+the loop's polls and the trial's stall and plausibility checks.
 ``main`` returns the lines bench/run_all.py puts on docs/benchmarks.md.
 """
 
@@ -32,6 +35,7 @@ import sys
 import tempfile
 import threading
 import time
+import types
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -74,12 +78,76 @@ def _timed(counters: Counters, category: str, function, tick: bool = False):
 class _TimedWaitSet:
     """A wait set whose ``wait`` is timed; everything else passes through."""
 
-    def __init__(self, wait_set, counters):
+    def __init__(self, wait_set, counters, timed=_timed):
         self._wait_set, self._counters = wait_set, counters
-        self.wait = _timed(counters, 'wait', wait_set.wait)
+        self.wait = timed(counters, 'wait', wait_set.wait)
 
     def __getattr__(self, name):
         return getattr(self._wait_set, name)
+
+
+class WindowCounters(Counters):
+    """Counters that count only between ``enter`` and ``leave`` (the experiment's windows)."""
+
+    def reset(self):
+        super().reset()
+        self.inside, self.main_total, self.process_total = False, 0.0, 0.0
+
+    def enter(self):
+        self.inside = True
+        self.main_start = time.clock_gettime(self.main_clock)
+        self.process_start = time.process_time()
+
+    def leave(self):
+        self.inside = False
+        self.main_total += time.clock_gettime(self.main_clock) - self.main_start
+        self.process_total += time.process_time() - self.process_start
+
+    def report(self) -> dict:
+        return {'ticks': self.ticks, 'main': self.main_total, 'process': self.process_total,
+                **self.spent}
+
+
+def _windowed(counters: WindowCounters, category: str, function):
+    timed = _timed(counters, category, function)
+
+    def wrapper(*args, **kwargs):
+        return (timed if counters.inside else function)(*args, **kwargs)
+    return wrapper
+
+
+def instrument_experiment(counters: WindowCounters) -> None:
+    """Wrap the experiment's loop and recorder, counting inside its trial windows."""
+    import rclpy.publisher
+
+    from pneu_experiment import recorder, sequence
+    from pneu_runtime import loop
+
+    rclpy.publisher.Publisher.publish = _windowed(counters, 'publish',
+                                                  rclpy.publisher.Publisher.publish)
+    loop.take_messages = _windowed(counters, 'take', loop.take_messages)
+    loop.time.sleep = _windowed(counters, 'wait', loop.time.sleep)
+    implementation = loop.rclpy_implementation
+    loop.rclpy_implementation = types.SimpleNamespace(WaitSet=lambda *args: _TimedWaitSet(
+        implementation.WaitSet(*args), counters, _windowed))
+    add = _windowed(counters, 'work', recorder.Recorder.add)
+
+    def add_counted(self, topic, received):
+        if counters.inside and topic == recorder.STATE:
+            counters.ticks += len(received)
+        return add(self, topic, received)
+
+    recorder.Recorder.add = add_counted
+    record_window = sequence.Sequencer.record_window
+
+    def record_window_counted(*args, **kwargs):
+        counters.enter()
+        try:
+            return record_window(*args, **kwargs)
+        finally:
+            counters.leave()
+
+    sequence.Sequencer.record_window = record_window_counted
 
 
 def instrument(role: str, counters: Counters) -> None:
@@ -91,9 +159,9 @@ def instrument(role: str, counters: Counters) -> None:
     rclpy.publisher.Publisher.publish = _timed(counters, 'publish',
                                                rclpy.publisher.Publisher.publish)
     loop.take_messages = _timed(counters, 'take', loop.take_messages)
-    sized = loop.StreamLoop._sized_wait_set
-    loop.StreamLoop._sized_wait_set = lambda self, entities: _TimedWaitSet(
-        sized(self, entities), counters)
+    implementation = loop.rclpy_implementation
+    loop.rclpy_implementation = types.SimpleNamespace(WaitSet=lambda *args: _TimedWaitSet(
+        implementation.WaitSet(*args), counters))
     if role == 'plant':
         from pneu_plant import model
 
@@ -106,6 +174,14 @@ def instrument(role: str, counters: Counters) -> None:
 
 def run_node(role: str, report: Path, ros_args: list) -> int:
     """Run ``role``'s own main, instrumented; write the counters to ``report`` at its end."""
+    if role == 'experiment':
+        from pneu_experiment.node import main as experiment_main
+
+        counters = WindowCounters()
+        instrument_experiment(counters)
+        status = experiment_main(ros_args)
+        report.write_text(json.dumps(counters.report()))
+        return status
     counters = Counters()
     instrument(role, counters)
     threading.Timer(WARM_UP, counters.reset).start()
@@ -129,11 +205,13 @@ def per_tick(report: dict) -> dict:
 
 
 def main(argv=None) -> list[str]:
+    import bench_lockstep
     from bench_lockstep import design_file, load, own_domain, run_experiment
 
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--node', choices=('plant', 'controller'), help=argparse.SUPPRESS)
+    parser.add_argument('--node', choices=('plant', 'controller', 'experiment'),
+                        help=argparse.SUPPRESS)
     parser.add_argument('--report', type=Path, help=argparse.SUPPRESS)
     parser.add_argument('--seconds', type=float, default=8.0, help='plant time per trial [s]')
     parser.add_argument('--normal-priority', action='store_true')
@@ -152,17 +230,22 @@ def main(argv=None) -> list[str]:
         [sys.executable, __file__, '--node', role, '--report', str(folder / f'{role}.json'),
          '--ros-args', *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         for role, args in roles.items()}
+    command = list(bench_lockstep.EXPERIMENT)  # run_all goes on with the plain experiment
+    bench_lockstep.EXPERIMENT[:] = [sys.executable, __file__, '--node', 'experiment',
+                                    '--report', str(folder / 'experiment.json')]
     try:
         time.sleep(WARM_UP + 1.0)
         status, _, _ = run_experiment(str(design_file(folder)), options.seconds,
                                       folder / 'results')
     finally:
+        bench_lockstep.EXPERIMENT[:] = command
         for process in peers.values():
             process.send_signal(signal.SIGINT)
         for process in peers.values():
             process.wait(30)
         log.close()
-    reports = {role: json.loads((folder / f'{role}.json').read_text()) for role in roles}
+    reports = {role: json.loads((folder / f'{role}.json').read_text())
+               for role in (*roles, 'experiment')}
     return describe(reports, status, load_before, priority)
 
 
@@ -170,10 +253,11 @@ def describe(reports: dict, status: int, load_before: str, priority: list) -> li
     from bench_lockstep import load
 
     columns = (*CATEGORIES, 'python', 'middleware threads', 'total')
-    lines = [f'Plant and controller instrumented (bench/profile_nodes.py: py-spy reads no process '
-             f'memory in this container), {"SCHED_FIFO 10" if priority else "normal priority"}, '
-             f'while the experiment recorded 3 trials (exit status {status}); load {load_before} '
-             f'before, {load()} after. CPU time per tick [us]:', '',
+    lines = [f'Plant, controller and experiment instrumented (bench/profile_nodes.py: py-spy '
+             f'reads no process memory in this container), plant and controller '
+             f'{"SCHED_FIFO 10" if priority else "normal priority"}, while the experiment '
+             f'recorded 3 trials (exit status {status}; it is counted inside its trial windows '
+             f'only); load {load_before} before, {load()} after. CPU time per tick [us]:', '',
              '| node | ticks | ' + ' | '.join(columns) + ' |', '|' + ' --- |' * (len(columns) + 2)]
     for role, report in reports.items():
         figures = per_tick(report)

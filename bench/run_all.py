@@ -10,6 +10,9 @@ hand, so a stale figure cannot survive a rerun).
 * controller: one scalar inference (FuzzyPD.infer_scalar, the node's path) against scikit-fuzzy's
   ControlSystemSimulation for an equivalent system (same MFs and rules, centroid on a fine
   universe: scikit-fuzzy has no Sugeno inference), same run;
+* calibration: issue 18's 3-parameter fit of five physical-like recordings from the default
+  start (bench/bench_calibration.py); sweeps: samples/s of a plain loop and of the Dask sweep
+  on 1 and 2 workers (bench/bench_sweep.py);
 * the node graphs (``--graphs``, about ten minutes): the ping-pong in its three styles,
   bench_lockstep.py, then bench_realtime.py ``--realtime-runs`` times (default 3, consecutive)
   with plant and controller at SCHED_FIFO 10 as tools/launch_graph.py starts them, and once at
@@ -29,6 +32,8 @@ import sys
 import time
 from pathlib import Path
 
+import bench_calibration
+import bench_sweep
 import numba
 import numpy as np
 
@@ -297,6 +302,10 @@ def main(argv=None) -> int:
              'from that one run: do not edit by hand, the next run replaces it._', '',
              f'Conditions: {conditions()}.', '', '### Compute', '',
              *(f'- {line}' for line in compute)]
+    lines += ['', '### Calibration (bench/bench_calibration.py: issue 18\'s case, from the '
+              'default start)', '', *bench_calibration.measure()]
+    lines += ['', '### Sweeps (bench/bench_sweep.py)', '',
+              *bench_sweep.lines(bench_sweep.measure())]
     if options.graphs:
         lines += ['', *graph_block(bench_graphs(options.realtime_runs, options.profile))]
     if not options.no_page:

@@ -110,38 +110,53 @@ def emulator_trial(path, true_base, trial, m, ps, d, rng, **options):
                 params.piston_area * (p1 - p2), trajectory[:, 5], **options)
 
 
-def physical_trial(path, true_base, trial, m, ps, d, rng, **record):
+def physical_trial(path, true_base, trial, m, ps, d, rng, jitter=0.3e-3, lost=0.01,
+                   delay_ticks=0, noise=(POSITION_NOISE, PRESSURE_NOISE), duration=DURATION,
+                   **record):
     """A physical rig's trial: its driver's clock (not 0 at the start), stamps jittered by up
-    to +-0.3 ms (no 1 ms grid), 1 % of the samples lost (state, pressures and the command that
-    would have answered them: the valve holds the previous one), a 0-10 V valve, no velocity or
-    force published, no clock_mode. The true motion between the model's ticks is the linear
+    to +-``jitter`` [s] (no 1 ms grid: uniform, or Gaussian of that standard deviation when
+    ``jitter`` is a ('gauss', s) pair), the fraction ``lost`` of the samples lost (state,
+    pressures and the command that would have answered them: the valve holds the previous one),
+    each command taking effect ``delay_ticks`` ms after the state it answers, a 0-10 V valve,
+    no velocity or force published, no clock_mode. ``noise`` is (position [m], pressure [Pa]);
+    ``duration`` [s].
+
+    The truth is simulated on the model's 1 ms grid: a whole-tick delay and jitter below half a
+    tick keep it exact for the replay's midpoint rule (a fractional delay would test that rule's
+    half-tick error, not the fit). The true motion between the ticks is the linear
     interpolation of its states (its error, a dt^2 / 8 = 1.3 um at 10 m/s^2, is far below the
     noise)."""
     params = trial_params(true_base, m, ps, d)
-    closed = closed_loop.simulate(params, FuzzyPD.default(), SETPOINT, DURATION)
+    closed = closed_loop.simulate(params, FuzzyPD.default(), SETPOINT, duration)
     n = len(closed)
-    lost = np.sort(rng.choice(np.arange(1, n), size=n // 100, replace=False))
-    voltages = closed[:, 5].copy()
-    for k in lost:  # unanswered: the valve holds the previous command
-        voltages[k] = voltages[k - 1]
+    dropped = np.sort(rng.choice(np.arange(1, n), size=int(n * lost), replace=False))
+    answers = closed[:, 5].copy()  # the command answering each state
+    for k in dropped:  # unanswered: the valve holds the previous command
+        answers[k] = answers[k - 1]
+    # Tick k applies the command answering state k - delay_ticks (centred before the first).
+    voltages = np.concatenate([np.full(delay_ticks, PAPER_VALVE.centre),
+                               answers[:n - delay_ticks]])
     plant = Plant(params)
     truth = np.vstack([plant.initial_state(), plant.simulate(plant.initial_state(), voltages)])
-    jitter = rng.uniform(-0.3, 0.3, n) * 1e-3
-    jitter[0] = 0.0
-    times = np.arange(n) * 1e-3 + jitter  # [s] from the first sample
-    kept = np.setdiff1d(np.arange(n), lost)
-    times, applied = times[kept], voltages[kept]
+    if isinstance(jitter, tuple):
+        offsets = np.clip(rng.normal(0.0, jitter[1], n), -0.45e-3, 0.45e-3)
+    else:
+        offsets = rng.uniform(-jitter, jitter, n)
+    offsets[0] = 0.0
+    times = np.arange(n) * 1e-3 + offsets  # [s] from the first sample
+    kept = np.setdiff1d(np.arange(n), dropped)
+    times, applied = times[kept], answers[kept]
     grid = np.arange(truth.shape[0]) * 1e-3
-    x = measured(np.interp(times, grid, truth[:, 0]), POSITION_NOISE, POSITION_QUANTUM, rng)
-    p1 = measured(np.interp(times, grid, truth[:, 2]), PRESSURE_NOISE, PRESSURE_QUANTUM, rng)
-    p2 = measured(np.interp(times, grid, truth[:, 3]), PRESSURE_NOISE, PRESSURE_QUANTUM, rng)
+    x = measured(np.interp(times, grid, truth[:, 0]), noise[0], POSITION_QUANTUM, rng)
+    p1 = measured(np.interp(times, grid, truth[:, 2]), noise[1], PRESSURE_QUANTUM, rng)
+    p2 = measured(np.interp(times, grid, truth[:, 3]), noise[1], PRESSURE_QUANTUM, rng)
     p1[rng.choice(np.arange(1, len(kept)), size=5, replace=False)] = math.nan  # pressure only
     valve = ValveRange(0.0, 5.0, 10.0)
     commands = np.array([PAPER_VALVE.convert(u, valve) for u in applied])
-    start_ns = 12_345_678_901
+    start_ns = 1_765_974_321_012_345_678  # the driver's system clock
     stamps = start_ns + np.round(times * 1e9).astype(np.int64)
     metadata = {'trial': trial, 'm': m, 'Ps': ps, 'd': d, 'setpoint': SETPOINT,
-                'start_stamp_ns': start_ns, 'duration': DURATION, 'rig': 'physical',
+                'start_stamp_ns': start_ns, 'duration': duration, 'rig': 'physical',
                 'clock_mode': '', 'valve_min_voltage': 0.0, 'valve_centre_voltage': 5.0,
                 'valve_max_voltage': 10.0, 'status': 'ok', 'complete': True, **record}
     nan = np.full(len(kept), math.nan)
@@ -245,6 +260,96 @@ def test_a_saturated_pressure_transducer_does_not_dominate_the_fit(emulator_reco
     fitted = calibrate.fit(trials, calibrate.free_parameters(list(FREE), base, factors), noise)
     for name in FREE:
         assert abs(fitted.values[name] - TRUE[name]) < 3.0 * fitted.standard_errors[name], name
+
+
+
+# -- several seeds, physical rig recordings, the rig 25-50 % off the defaults (issue 18) --------
+# Short trials (1 s: each step has settled) keep them cheap enough for every make test; each
+# case runs the CLI end to end, global stage included. Each estimate within 3 standard errors
+# of the truth (an unbiased fit, as above) and within 3 %: a relative error above 3 % means the
+# fit stopped in the wrong minimum, the failure of issue 18.
+SEED_DURATION = 1.0  # [s]
+SEED_DELAY_TICKS = 1  # [ms] the physical driver's command delay
+SEED_TOLERANCE = 0.03  # relative
+SEED_CASES = [
+    pytest.param({'viscous_friction': 350.0, 'sonic_conductance': 1.0e-8}, 1,
+                 id='2-free-seed-1'),
+    pytest.param({'viscous_friction': 180.0, 'sonic_conductance': 1.9e-8}, 2,
+                 id='2-free-seed-2'),
+    pytest.param({'viscous_friction': 180.0, 'sonic_conductance': 1.9e-8,
+                  'coulomb_friction': 5.4}, 3, id='3-free-seed-3'),
+    pytest.param({'viscous_friction': 350.0, 'sonic_conductance': 1.05e-8,
+                  'coulomb_friction': 2.8}, 4, id='3-free-seed-4'),
+    pytest.param({'viscous_friction': 350.0, 'sonic_conductance': 1.05e-8,
+                  'coulomb_friction': 2.8, 'critical_pressure_ratio': 0.38}, 5,
+                 id='4-free-seed-5', marks=pytest.mark.slow),  # the heaviest: 96 points
+]
+
+
+def physical_recordings_of(folder, truth, seed, corners=CORNERS):
+    """Short trials of a physical rig at ``truth``: 0.1 ms Gaussian jitter, 1 % lost, the
+    driver's command delay, the driver's clock."""
+    rng = np.random.default_rng(seed)
+    base = dataclasses.replace(PlantParams.default(), **truth)
+    for trial, m, ps, d in corners:
+        physical_trial(folder / f'trial_{trial:02d}.mcap', base, trial, m, ps, d, rng,
+                       jitter=('gauss', 0.1e-3), lost=0.01, delay_ticks=SEED_DELAY_TICKS,
+                       duration=SEED_DURATION)
+    return folder
+
+
+def calibrated_to(folder, out, names, capsys):
+    """``calibrate`` end to end: (calibration.json, stdout)."""
+    status = calibrate.main(['--mcap', str(folder), '--free', ','.join(names), '--out', str(out),
+                             '--command-delay', str(SEED_DELAY_TICKS * 1e-3)])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    return json.loads((out / 'calibration.json').read_text()), captured.out
+
+
+def assert_close_to(result, truth):
+    for name, value in truth.items():
+        entry = result['parameters'][name]
+        error = entry['value'] - value
+        assert abs(error) < 3.0 * entry['standard_error'], (name, entry, value)
+        assert abs(error) < SEED_TOLERANCE * value, (name, entry, value)
+        assert not entry['at_bound'], (name, entry)
+
+
+@pytest.mark.parametrize('truth, seed', SEED_CASES)
+def test_a_rig_far_off_the_defaults_is_found_from_the_default_start(truth, seed, tmp_path,
+                                                                    capsys):
+    default = PlantParams.default()
+    for name, value in truth.items():  # the case is what it claims: 25-50 % off
+        assert 0.25 <= abs(value / getattr(default, name) - 1.0) <= 0.5, name
+    folder = physical_recordings_of(tmp_path / 'mcap', truth, seed)
+    result, output = calibrated_to(folder, tmp_path / 'out', list(truth), capsys)
+    assert_close_to(result, truth)
+    assert result['identifiable'] and result['identifiability']['identified']
+    assert 'not identified' not in output
+    for signal, noise in (('x', POSITION_NOISE), ('P1', PRESSURE_NOISE), ('P2', PRESSURE_NOISE)):
+        assert result['residual_rms'][signal] == pytest.approx(noise, rel=0.05), signal
+
+
+def test_a_parameter_the_trials_cannot_inform_is_reported_unidentified(tmp_path, capsys):
+    # Every trial at the friction reference bore (25 mm): the friction's bore exponent scales
+    # nothing, so no data can tell it. It must come out as not determined (infinite error, the
+    # sentence, the starts disagreeing on it), not as a confident value; the two parameters
+    # the trials do inform keep their errors and are recovered.
+    truth = {'viscous_friction': 350.0, 'sonic_conductance': 1.0e-8}
+    corners = [(1, 5.0, 0.4, 0.025), (2, 10.0, 0.6, 0.025), (3, 3.0, 0.2, 0.025)]
+    folder = physical_recordings_of(tmp_path / 'mcap', truth, 6, corners)
+    names = [*truth, 'friction_bore_exponent']
+    result, output = calibrated_to(folder, tmp_path / 'out', names, capsys)
+    assert_close_to(result, truth)
+    assert not result['identifiable']
+    assert result['parameters']['friction_bore_exponent']['standard_error'] is None  # inf
+    assert 'friction_bore_exponent = ' in output and '+- inf 1' in output
+    sentence = 'friction_bore_exponent is not determined by these trials'
+    assert f'not identified: {sentence}' in output
+    assert [s.split(' (')[0] for s in result['identifiability']['undetermined']] == [sentence]
+    assert 'disagreed' in result['global_stage']['agreement']
+    assert sentence in (tmp_path / 'out' / 'calibration.html').read_text()
 
 
 @pytest.mark.parametrize('stamps_ms, delay, expected', [

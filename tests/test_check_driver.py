@@ -204,6 +204,32 @@ def test_report_names_the_failures():
     assert checks.failures(rows) == ['state rate']
 
 
+# -- plausibility of the emulator's own streams -------------------------------------------------
+
+def test_the_emulators_closed_loop_streams_are_plausible():
+    """Every trial of the full factorial, closed loop (the emulator's physics and the fuzzy
+    PD), passes the plausibility rules with the trial's own supply; the vented start is a rest
+    reading. Not tuned: the margins are checked against what the plant produces."""
+    from pneu_analysis.design import load_design
+    from pneu_contract import plausibility
+    from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
+    from pneu_offline.closed_loop import simulate_many
+    from pneu_plant.params import PlantParams
+
+    params = load_design('full_factorial').all_plant_params(PlantParams.default())
+    runs = simulate_many(params, FuzzyPD.default(), 0.1, 3.0)
+    for plant, run in zip(params, runs, strict=True):
+        limits = plausibility.Limits(plant.stroke, plant.supply_pressure,
+                                     plant.atmospheric_pressure)
+        stamps = np.round(run[:, 0] * 1e9).astype(np.int64)
+        problems = plausibility.stream_problems(limits, stamps, run[:, 1], run[:, 2],
+                                                (run[:, 3], run[:, 4]))
+        problems += plausibility.rest_problems(limits, *plant.initial_pressures())
+        assert problems == [], plant
+        # The ceiling is not reached by a hair: the plant's highest reading is the supply.
+        assert run[:, 3:5].max() <= plant.supply_pressure_absolute * 1.0001
+
+
 # -- the checker against running drivers -----------------------------------------------------------
 
 def domain_id(request) -> str:
@@ -261,6 +287,9 @@ def test_check_driver_on_a_running_driver(request, tmp_path, driver, checker_arg
             for line in checker.stdout.splitlines()]
     rows = [row.group(1) for row in rows if row and row.group(2) == 'FAIL']
     assert set(rows) == failed, report + driver_log
+    # It never drives blind: the plant declares its valve range, the double does not (pulses).
+    declared = 'valve range' if driver[:3] == PLANT[:3] else 'valve centre'
+    assert re.search(declared + r'\s+PASS', checker.stdout), report
     assert checker.returncode == (1 if failed else 0), report
     if failed:
         assert f'check_driver: FAILED: {", ".join(r for r in rows)}' in checker.stderr

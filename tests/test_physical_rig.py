@@ -44,7 +44,9 @@ def rig(tmp_path):
 
 def design(tmp_path, trials):
     path = tmp_path / 'design.csv'
-    runs = [(3.0, 0.2, 0.006), (10.0, 0.6, 0.05), (10.0, 0.6, 0.05)][:trials]
+    # Ps at the double's 0.4 MPa: no operator turns its regulator, and a chamber above the
+    # supply a trial sets fails that trial (pneu_contract.plausibility).
+    runs = [(3.0, 0.4, 0.006), (10.0, 0.4, 0.05), (10.0, 0.4, 0.05)][:trials]
     pd.DataFrame({'trial': range(1, trials + 1), 'm': [r[0] for r in runs],
                   'Ps': [r[1] for r in runs], 'd': [r[2] for r in runs]}).to_csv(path,
                                                                              index=False)

@@ -10,6 +10,7 @@
   <!-- Every key is a Jazzy package or a rosdep key resolving on noble (docker/upstream_keys.yaml)
        or ours (rosdep/pneu_rig.yaml); tests/test_packaging.py checks the imports against them. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -3,7 +3,12 @@ emulator, or the driver of a physical valve and its transducers) follows the dri
 (``pneu_contract.contract``), and prints a pass/fail table.
 
 The checker drives the valve itself, so the controller must not be running (the experiment may
-not either). It checks the topics, their types and QoS (what the driver offers against what
+not either). It never drives blind: it first reads the driver's declared valve range
+(``valve_*_voltage``) and refuses to drive when it differs from its own; where the driver
+declares none, its first commands are brief pulses of its centre voltage, and a piston that
+moves stops it (the driver's fail-safe then centres the valve). Readings in the wrong units
+(``units``: ``pneu_contract.plausibility``) stop it before it drives, too. It checks the topics,
+their types and QoS (what the driver offers against what
 the rig's subscribers ask), the state rate and jitter, monotonic stamps, the optional chamber
 pressures, /diagnostics, the response to a small opening and the return to centre, and the
 fail-safe: the valve is centred within ``watchdog_timeout`` + ``fail_safe_margin`` after the
@@ -26,7 +31,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 
-from pneu_contract import contract, messages
+from pneu_contract import contract, messages, plausibility
 from pneu_contract import driver_checks as checks
 from pneu_contract.driver_checks import Check
 from pneu_contract.driver_graph import DriverGraph
@@ -45,6 +50,8 @@ WINDOW = 0.05  # [s] over which speeds are fitted (50 samples)
 LOCKSTEP_WAIT = 0.3  # [s] of wall time a lockstep driver must stay put without valid answers
 RETURN_TOLERANCE = 0.02  # of the stroke: how near the start each fail-safe drive begins
 RETURN_TIMEOUT = 3.0  # [s] of driver time to get there
+PULSES = (0.005, 0.01, 0.02)  # [s] of the centre voltage, shortest first (undeclared range)
+PULSE_WATCH = 0.15  # [s] of silence after each: the driver's watchdog centres the valve
 # A realtime fail-safe test is run again when inconclusive: on a loaded machine the checker's
 # own answers can come late (stale) and the driver's watchdog spoil a reference drive.
 FAIL_SAFE_ATTEMPTS = 3
@@ -60,6 +67,8 @@ PARAMS = (
           0.001, 1.0, unit='1'),
     Param('stroke', 0.2, 'Stroke of the cylinder (the drives keep off its ends)', 1e-3, 5.0,
           unit='m'),
+    Param('supply_pressure', 0.6e6, 'Supply pressure of the rig, gauge (no chamber may read '
+          'more than 10 % above it)', 1e4, 1.6e6, unit='Pa'),
     Param('discovery_timeout', 10.0, 'How long to wait for the driver to appear', 0.1, 600.0,
           unit='s'),
     *valve_params("Coil voltage of the driver's valve"),
@@ -91,8 +100,9 @@ class DriverChecker(Node):
         self.margin = values['fail_safe_margin']
         self.rate_tolerance = values['rate_tolerance']
         self.stroke = values['stroke']
+        self.limits = plausibility.Limits(self.stroke, values['supply_pressure'])
         self.discovery_timeout = values['discovery_timeout']
-        self.stamps, self.positions, self.received = [], [], []
+        self.stamps, self.positions, self.velocities, self.received = [], [], [], []
         self.pressures = ({}, {})  # stamp [ns] -> pressure [Pa]
         self.statuses = []  # (name, level, message, values) of /diagnostics
         self.clock_messages = 0
@@ -124,12 +134,13 @@ class DriverChecker(Node):
         newest = None
         for message in taken:
             try:
-                stamp, position, _, _ = messages.joint_state_values(message)
+                stamp, position, velocity, _ = messages.joint_state_values(message)
             except ValueError as error:
                 self.malformed.append(str(error))
                 continue
             self.stamps.append(stamp)
             self.positions.append(position)
+            self.velocities.append(velocity)
             self.received.append(now)
             newest = stamp
         for chamber, subscription in zip(self.pressures, self.pressure_subscriptions,
@@ -181,6 +192,7 @@ class DriverChecker(Node):
         result, drivers = graph.checks()
         if result[0].passed is False:
             return result
+        declared = graph.declared_range(drivers)
         clock_published = any(n in drivers for n in graph.publishers(contract.CLOCK_TOPIC))
         listen_from = len(self.stamps)
         self.run_wall(LISTEN, None)
@@ -192,15 +204,25 @@ class DriverChecker(Node):
         mode = checks.clock_mode(self.stamps[listen_from:], clock_published)
         result.append(Check('clock mode', None, mode + (' (/clock published)'
                                                          if clock_published else '')))
+        before = [units_check(self), checks.declared_range(declared, self.valve)]
         try:
+            if before[0].passed is not False and declared is None and mode == 'realtime':
+                before.append(centre_pulses(self))
+            if any(c.passed is False for c in before):  # not driven: still hear a status
+                listen_for_diagnostics(self)
+                return [*result, *before, *self.stream_checks(mode, driven=False)]
             motion = self.motion_checks(mode)
         except StreamStoppedError as error:
             motion = [Check('states', False, f'the driver stopped publishing: {error}')]
-        return [*result, *self.stream_checks(mode), *motion]
+        return [*result, *not_blamed(units_check(self),
+                                     [*before[1:], *self.stream_checks(mode), *motion])]
 
-    def stream_checks(self, mode: str) -> list[Check]:
+    def stream_checks(self, mode: str, driven: bool = True) -> list[Check]:
         result = []
-        if mode == 'realtime':
+        if not driven:  # a second or two of stream: too short to time it
+            result += [Check(name, None, 'not judged: the check stopped before driving')
+                       for name in ('state rate', 'jitter', 'clock pace')]
+        elif mode == 'realtime':
             result += [checks.state_rate(self.stamps, contract.NOMINAL_STATE_RATE,
                                          self.rate_tolerance),
                        checks.jitter(self.stamps, contract.NOMINAL_STATE_RATE),
@@ -220,22 +242,8 @@ class DriverChecker(Node):
             result.append(Check(topic, shared >= 0.95,
                                 f'{len(chamber)} samples, {shared:.1%} stamped like a state '
                                 '(at least 95 %)'))
-        result.append(self.diagnostics_check())
+        result.append(checks.diagnostics(self.statuses, contract.DIAGNOSTIC_KEYS))
         return result
-
-    def diagnostics_check(self) -> Check:
-        if not self.statuses:
-            return Check('diagnostics', False, f'nothing on {contract.DIAGNOSTICS_TOPIC}')
-        # Other nodes publish /diagnostics too (the controller): a driver's status is one with
-        # any of the contract's keys; without any such, the last status is judged.
-        statuses = [s for s in self.statuses
-                    if any(k in s[3] for k in contract.DIAGNOSTIC_KEYS)] or self.statuses
-        name, level, _, values = statuses[-1]
-        missing = [k for k in contract.DIAGNOSTIC_KEYS if k not in values]
-        return Check('diagnostics', not missing,
-                     f'{len(statuses)} statuses, last {name!r} ({level})'
-                     + (f'; missing keys: {", ".join(missing)}' if missing else
-                        ', with the contract keys'))
 
     def pressure_difference(self) -> np.ndarray:
         """P1 - P2 [Pa] at each state (NaN where a pressure is missing)."""
@@ -374,6 +382,51 @@ class DriverChecker(Node):
             check = checks.fail_safe(name, drive(variant, values), *references, signal)
             result.append(Check(check.name, check.passed, check.detail + note))
         return result
+
+
+def listen_for_diagnostics(checker: DriverChecker) -> None:
+    """Listen (answering nothing) until a /diagnostics status came, at most two periods."""
+    deadline = time.monotonic() + 2.0 * contract.DIAGNOSTICS_PERIOD
+    while not checker.statuses and time.monotonic() < deadline:
+        checker.run_wall(0.05, None)
+
+
+def units_check(checker: DriverChecker) -> Check:
+    """The plausibility rules on everything the driver published so far."""
+    pressures = [np.array(list(chamber.values())) if chamber else None
+                 for chamber in checker.pressures]
+    problems = plausibility.stream_problems(checker.limits, checker.stamps, checker.positions,
+                                            checker.velocities, pressures)
+    return Check('units', not problems, '; '.join(problems) or
+                 f'{len(checker.stamps)} states within the {checker.stroke:g} m stroke'
+                 + (', pressures absolute, at most the supply' if pressures[0] is not None
+                    else ''))
+
+
+def not_blamed(units: Check, motion: list[Check]) -> list[Check]:
+    """The units row (first) and the motion rows, whose hints to change ``probe_opening`` give
+    way to the units when those are wrong."""
+    if units.passed is not False:
+        return [units, *motion]
+    return [units, *(Check(c.name, c.passed, c.detail.rsplit('; ', 1)[0]
+                           + '; the readings are implausible (see units)')
+                     if c.passed is False and 'probe_opening' in c.detail else c
+                     for c in motion)]
+
+
+def centre_pulses(checker: DriverChecker) -> Check:
+    """Undeclared valve range: brief pulses of the checker's centre voltage, each followed by
+    silence, the piston watched; the first that moves it ends the commands."""
+    home = checker.position()
+    for length in PULSES:
+        first = len(checker.positions)
+        checker.run_for(length, checker.centred)
+        checker.run_for(PULSE_WATCH, lambda stamp_ns: None)
+        moved = float(np.nanmax(np.abs(np.asarray(checker.positions[first:]) - home)))
+        check = checks.centre_pulse(checker.valve.centre, length, moved)
+        if check.passed is False:
+            break
+    return check
 
 
 def run(checker: DriverChecker) -> int:

@@ -36,6 +36,14 @@ Thresholds and why (the defaults of ``check_driver``):
   move. Measured against the driver's own references (the four drives start from the same place,
   the checker brings the piston back), the rule holds for any rig the references can tell apart.
 * Fail-safe (lockstep): the plant must not advance without a valid answer.
+* Valve range: the driver's declared ``valve_*_voltage`` must equal the checker's, or nothing is
+  driven. Undeclared, the checker's centre voltage is sent in pulses of 5, 10 and 20 ms, each
+  followed by 150 ms of silence (the driver's watchdog centres the valve after 50 ms): a piston
+  that moves more than ``RESPONSE_TRAVEL`` (1 mm, 50 times the double's position noise) means
+  that voltage is no centre, and the commands stop there. The exposure is the pulse plus the
+  driver's watchdog timeout (it holds the last command that long): 5 V on the double's 0-5 V
+  valve at 0.4 MPa is full opening, and a 5 ms pulse moves its piston 57-64 mm (measured),
+  where the checker's former 0.3 s "centre" took it 0.18 m into the end stop.
 """
 
 from __future__ import annotations
@@ -170,6 +178,21 @@ def shared_stamps(state_stamps_ns, pressure_stamps_ns) -> float:
     return float(np.mean(np.isin(pressure, np.asarray(state_stamps_ns, dtype=np.int64))))
 
 
+def diagnostics(statuses, keys) -> Check:
+    """The driver's /diagnostics: ``statuses`` (name, level, message, values) received, ``keys``
+    the contract's. Other nodes publish /diagnostics too (the controller): a driver's status is
+    one with any of the keys; without any such, the last status is judged."""
+    if not statuses:
+        return Check('diagnostics', False, 'nothing on /diagnostics')
+    statuses = [s for s in statuses if any(k in s[3] for k in keys)] or statuses
+    name, level, _, values = statuses[-1]
+    missing = [k for k in keys if k not in values]
+    return Check('diagnostics', not missing,
+                 f'{len(statuses)} statuses, last {name!r} ({level})'
+                 + (f'; missing keys: {", ".join(missing)}' if missing else
+                    ', with the contract keys'))
+
+
 # -- motion --------------------------------------------------------------------------------------
 
 def window(stamps_ns, values, start_ns: int, end_ns: int) -> tuple[np.ndarray, np.ndarray]:
@@ -225,6 +248,35 @@ def back_to_centre(speed_driven: float, speed_after: float, fraction: float = 0.
     return Check('back to centre', passed,
                  f'{abs(speed_after) * 1e3:.1f} mm/s after centring, driven '
                  f'{abs(speed_driven) * 1e3:.1f} mm/s (at most {fraction:.0%})')
+
+
+def volts(valve) -> str:
+    return f'{valve.minimum:g}/{valve.centre:g}/{valve.maximum:g} V'
+
+
+def declared_range(declared, own) -> Check:
+    """The driver's declared ``ValveRange`` (None: it declares none) against the checker's."""
+    if declared is None:
+        return Check('valve range', None, f'the driver declares none; the checker\'s '
+                     f'{volts(own)} is tried with pulses of its centre')
+    if declared != own:
+        return Check('valve range', False, f'the driver declares {volts(declared)}, the checker '
+                     f'has {volts(own)}: give check_driver the driver\'s valve_min/centre/'
+                     'max_voltage (nothing was driven)')
+    return Check('valve range', True, f'the driver declares {volts(declared)}, as the checker')
+
+
+def centre_pulse(centre: float, length: float, moved: float,
+                 min_travel: float = RESPONSE_TRAVEL) -> Check:
+    """A pulse of ``length`` [s] at the checker's ``centre`` [V] moved the piston at most
+    ``moved`` [m] (pulse and watch): the valve is centred there when under ``min_travel``."""
+    if moved > min_travel:
+        return Check('valve centre', False, f'the valve is not centred at {centre:.1f} V: a '
+                     f'{length * 1e3:g} ms pulse moved the piston {moved * 1e3:.1f} mm, so the '
+                     'checker stopped commanding (the driver\'s fail-safe centres the valve); '
+                     'is the valve range (valve_*_voltage) right?')
+    return Check('valve centre', True, f'pulses of {centre:g} V up to {length * 1e3:g} ms moved '
+                 f'the piston {moved * 1e3:.2f} mm (at most {min_travel * 1e3:g} mm)')
 
 
 @dataclass(frozen=True)

@@ -7,10 +7,17 @@ from __future__ import annotations
 
 import time
 
+import rclpy
+from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSCompatibility, qos_check_compatible
 
 from pneu_contract import contract, graph, messages
 from pneu_contract.driver_checks import Check
+from pneu_contract.parameters import valve_params, valve_range
+
+VALVE_PARAMETERS = [p.name for p in valve_params('')]
+PARAMETER_TIMEOUT = 2.0  # [s] for a driver's parameter services to answer
 
 
 def _policies(qos) -> str:
@@ -59,6 +66,29 @@ class DriverGraph:
             poll()
             time.sleep(0.05)
         return False
+
+    def declared_range(self, drivers):
+        """The ValveRange the driver declares (parameters ``valve_*_voltage``), or None when it
+        declares none (no parameter services, those parameters unset, or no answer)."""
+        for driver in sorted(drivers):
+            namespace, _, name = driver.rpartition('/')
+            services = dict(self.node.get_service_names_and_types_by_node(name, namespace or '/'))
+            if f'{driver}/get_parameters' not in services:
+                continue
+            client = AsyncParameterClient(self.node, driver)
+            if not client.wait_for_services(timeout_sec=PARAMETER_TIMEOUT):
+                continue
+            future = client.get_parameters(VALVE_PARAMETERS)
+            rclpy.spin_until_future_complete(self.node, future, timeout_sec=PARAMETER_TIMEOUT)
+            if future.result() is None:
+                continue
+            values = {n: parameter_value_to_python(v)
+                      for n, v in zip(VALVE_PARAMETERS, future.result().values, strict=True)}
+            try:
+                return valve_range(values)
+            except (ValueError, TypeError):  # unset (None) or inconsistent: declares none
+                return None
+        return None
 
     def checks(self) -> tuple[list[Check], set]:
         """Topics present, their types and QoS, one rig, and nobody else commanding the valve;

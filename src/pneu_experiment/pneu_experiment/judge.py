@@ -3,7 +3,9 @@ the driver reported, the row of ``trials.csv``: the metrics, the loop's quality 
 
 The metrics come from the recorded arrays, through the functions the batch path and the MCAP
 replay use (``pneu_analysis.metrics.step_metrics``), relative to the step actually made: from the
-position at the window's first state to the setpoint.
+position at the window's first state to the setpoint. A record whose readings are implausible
+(``pneu_contract.plausibility``: a position in mm, gauge pressures, ...) fails with the reason
+and has no metrics: they would be of numbers in the wrong units.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 
 from pneu_analysis.metrics import step_metrics
 from pneu_analysis.trials import trial_status
-from pneu_contract import contract
+from pneu_contract import contract, plausibility
 from pneu_experiment.trial_record import (
     LoopLimits,
     RecordRules,
@@ -49,6 +51,9 @@ class Rules:
     record : RecordRules
     optional_streams : tuple of str
         The optional streams the driver publishes (judged like the state when present).
+    vented_start : bool
+        The window's first sample is a rest reading: valve centred, chambers vented (the
+        emulator's vented reset state).
     """
 
     grid: bool
@@ -57,10 +62,13 @@ class Rules:
     limits: LoopLimits
     record: RecordRules
     optional_streams: tuple = ()
+    vented_start: bool = False
 
 
 def judge(record: TrialRecord, row: dict, rules: Rules, setpoint: float, trips: float,
-          driver_latencies: list, decode_state: Callable[[bytes], tuple]) -> dict:
+          driver_latencies: list, decode_state: Callable[[bytes], tuple],
+          units: plausibility.Limits | None = None,
+          decode_pressure: Callable[[bytes], tuple] | None = None) -> dict:
     """Metrics, loop quality and status of a recorded trial.
 
     Parameters
@@ -79,14 +87,19 @@ def judge(record: TrialRecord, row: dict, rules: Rules, setpoint: float, trips: 
         The (p50, p99) loop latency [ms] the driver reported in each diagnostics period.
     decode_state : callable
         Serialized JointState -> (stamp [ns], position [m], velocity [m/s], force [N]).
+    units : plausibility.Limits or None
+        The rig's stroke and the trial's supply the readings must fit (None: not judged).
+    decode_pressure : callable or None
+        Serialized FluidPressure -> (stamp [ns], pressure [Pa]); needed with ``units``.
 
     Returns
     -------
     dict
         ``row`` plus ``answered``, ``latency_p50`` [s], ``latency_p99`` [s], ``state_rate``
         [Hz], ``max_gap`` [s], ``gaps``, ``skipped_ticks``, ``watchdog_trips``, the metrics
-        ``Ts`` [s], ``OS`` [%], ``ITAE`` [m s^2], ``Fmax`` [N] where they exist, ``status``, and
-        ``_gap`` (why the record is incomplete) when it is.
+        ``Ts`` [s], ``OS`` [%], ``ITAE`` [m s^2], ``Fmax`` [N] where they exist (not for
+        implausible readings), ``status``, and ``_gap`` (why the record is incomplete) when
+        it is.
     """
     states = record.in_window(STATE)
     stamps = np.array([s for _, s, _ in states], dtype=np.int64)
@@ -114,6 +127,12 @@ def judge(record: TrialRecord, row: dict, rules: Rules, setpoint: float, trips: 
         time_axis = (stamps - record.start_ns) * 1e-9
         position = np.array([v[1] for v in values])
         force = np.array([v[3] for v in values])
+        if units is not None:
+            implausible = unit_problems(record, rules, units, stamps, position,
+                                        np.array([v[2] for v in values]), decode_pressure)
+            if implausible:
+                result['status'] = 'failed: ' + '; '.join(implausible)
+                return result
         metrics = step_metrics(time_axis, position, np.nan_to_num(force), setpoint, position[0])
     except ValueError as error:  # e.g. a driver that sent a NaN position
         result['status'] = f'failed: the recorded states give no metrics: {error}'
@@ -139,3 +158,19 @@ def record_problems(record: TrialRecord, rules: Rules) -> list[str]:
         return grid_problems(record, topics, contract.NOMINAL_PERIOD_NS)
     return rate_problems(record, [*contract.REQUIRED_STREAMS, *rules.optional_streams],
                          rules.record)
+
+
+def unit_problems(record: TrialRecord, rules: Rules, units: plausibility.Limits, stamps,
+                  position, velocity, decode_pressure) -> list[str]:
+    """The plausibility rules on the record's states and pressures (and, for a vented start,
+    its first pressures as a rest reading)."""
+    pressures, first = [], []
+    for topic in PRESSURES:
+        samples = sorted(decode_pressure(data) for _, _, data in record.in_window(topic))
+        pressures.append(np.array([p for _, p in samples]) if samples else None)
+        first.append(samples[0][1] if samples and samples[0][0] == record.start_ns
+                     else math.nan)
+    problems = plausibility.stream_problems(units, stamps, position, velocity, pressures)
+    if rules.vented_start and not problems:  # (gauge readings fail the bounds already)
+        problems += plausibility.rest_problems(units, *first)
+    return problems

@@ -8,7 +8,8 @@ Lockstep on the emulator, the recorder subscribes reliably and acknowledges on
 plant runs at most its ``record_window`` ahead of that, so the record is complete by
 construction, however loaded the machine: a recorder starved of CPU makes the plant wait
 instead of losing samples. Realtime and physical rigs cannot wait for a recorder: there it
-subscribes best effort, and a lost sample is a counted, reported loss.
+subscribes best effort, and a lost sample is a counted, reported loss; nothing answers to it
+there, so it drains its deep queues every ``BATCH_PERIOD`` instead of waking for each message.
 """
 
 from __future__ import annotations
@@ -37,6 +38,11 @@ PERIOD_NS = contract.NOMINAL_PERIOD_NS
 # window, so the plant is never held by the acknowledgement's own pace.
 ACK_TICKS = 10
 ACK_PERIOD = 0.02  # [s]
+# Realtime (no acknowledgements): the streams are drained this often, not on every message. A
+# pass costs 0.3-0.4 ms of CPU on this machine (the full wait set, the trial's stall and
+# plausibility checks), so per message it would cost more than the tick; RECORDER_DEPTH holds
+# 10 s of each stream, and the stall checks work in tenths of seconds.
+BATCH_PERIOD = 0.01  # [s]
 
 
 class Contiguous:
@@ -88,49 +94,67 @@ class Recorder:
         if acknowledge:
             self._ack_publisher = self.node.create_publisher(
                 Time, messages.RECORDED_TOPIC, messages.RECORDED_QOS)
+        else:
+            self.loop.batch_period = BATCH_PERIOD
         for topic, (message_type, _) in TOPICS.items():
             self.offered[topic] = [info.qos_profile for info in
                                    self.node.get_publishers_info_by_topic(self.resolved[topic])]
             if topic == SETPOINT:  # the experiment's own: written per trial as it was sent
                 continue
+            record_batch = self._callback_for(topic)
             self.loop.add_stream(self.node.create_subscription(
-                message_type, topic, self._callback_for(topic),
-                messages.recording_qos(self.offered[topic], reliable=acknowledge), raw=True))
+                message_type, topic, lambda data, info, record=record_batch: record([(data, info)]),
+                messages.recording_qos(self.offered[topic], reliable=acknowledge), raw=True),
+                record_batch)
 
     def _callback_for(self, topic: str):
-        def record_callback(data: bytes, info):
-            self.add(topic, data, info.get('received_timestamp') or time.time_ns())
+        """The callback of one pass's (CDR bytes, info) pairs of ``topic``."""
+        def record_batch(taken: list):
+            now_ns = time.time_ns()  # only for a middleware that gives no receive time
+            self.add(topic, [(data, info.get('received_timestamp') or now_ns)
+                             for data, info in taken])
 
-        return record_callback
+        return record_batch
 
-    def add(self, topic: str, data: bytes, receive_ns: int) -> None:
-        """Keep one received message (serialized) and note what the stall checks need."""
-        stamp_ns = recording.cdr_header_stamp(data)
+    def add(self, topic: str, received: list) -> None:
+        """Keep the messages of one pass, ``received``: (CDR bytes, receive time [ns]) pairs,
+        oldest first; note what the stall checks need (once a pass)."""
+        stamps = [recording.cdr_header_stamp(data) for data, _ in received]
         if topic == STATE:
-            now = time.monotonic()
-            self.last_state_wall = now
-            previous = self.latest_state[0] if self.latest_state else None
+            self._note_states(stamps, received[-1][0])
+        elif topic == COMMAND:
+            self.latest_answered_ns = max(self.latest_answered_ns, *stamps)
+        if self.record is not None:
+            for (data, receive_ns), stamp_ns in zip(received, stamps, strict=True):
+                self.record.add(topic, receive_ns, stamp_ns, data)
+        if self._ack_publisher is not None:
+            self._acknowledge(topic, stamps)
+
+    def _note_states(self, stamps: list, newest: bytes) -> None:
+        """The stall checks' view of the states of one pass (stamps [ns], the newest's bytes):
+        when one came, when a new one came, a stamp that went back."""
+        now = time.monotonic()
+        self.last_state_wall = now
+        previous = self.latest_state[0] if self.latest_state else None
+        for stamp_ns in stamps:
             if previous is None or stamp_ns != previous:
                 self.last_new_state_wall = now
             if previous is not None and stamp_ns < previous and self.stamp_step is None:
                 self.stamp_step = (previous, stamp_ns - previous)
-            self.latest_state = (stamp_ns, data)
-        elif topic == COMMAND:
-            self.latest_answered_ns = max(self.latest_answered_ns, stamp_ns)
-        if self.record is not None:
-            self.record.add(topic, receive_ns, stamp_ns, data)
-        if self._ack_publisher is not None:
-            self._acknowledge(topic, stamp_ns)
+            previous = stamp_ns
+        self.latest_state = (stamps[-1], newest)
 
-    def _acknowledge(self, topic: str, stamp_ns: int) -> None:
-        """Lockstep: publish the newest stamp up to which every stream is held (outside a
-        window: the newest state)."""
+    def _acknowledge(self, topic: str, stamps: list) -> None:
+        """Lockstep: publish the newest stamp [ns] up to which every stream is held (outside
+        a window: the newest state), given the ``stamps`` of one pass of ``topic``."""
         if self._grid:
             if topic in self._grid:
-                self._grid[topic].add(stamp_ns)
+                grid = self._grid[topic]
+                for stamp_ns in stamps:
+                    grid.add(stamp_ns)
             held_ns = min(grid.high_ns for grid in self._grid.values())
         elif topic == STATE:
-            held_ns = stamp_ns
+            held_ns = stamps[-1]
         else:
             return
         acked_ns, acked_wall = self._acked
@@ -155,7 +179,7 @@ class Recorder:
         if self.latest_state is not None:  # the current state counts as this trial's first
             stamp_ns, data = self.latest_state
             if stamp_ns >= start_ns:
-                self.add(STATE, data, time.time_ns())
+                self.add(STATE, [(data, time.time_ns())])
         return self.record
 
     def close(self) -> TrialRecord:

@@ -10,6 +10,11 @@ trial, and judge and analyse its records; it never asks which rig it has.
   the previous one, log the settings the operator must make and wait for ``~/continue``
   (std_srvs/Trigger; ``operator_prompt:=false`` goes on at once); home the piston (setpoint 0,
   until it rests within ``home_tolerance``), then open the window and step to the setpoint.
+
+Both judge the readings' units (``pneu_contract.plausibility``) against the cylinder's stroke
+and the trial's supply (``limits``): the emulator's vented reset state is also a rest reading;
+a physical rig's latest readings are checked before it homes the piston (its chambers are never
+vented with the valve centred between trials: the controller holds the piston at home).
 """
 
 from __future__ import annotations
@@ -18,11 +23,12 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import FluidPressure
 from std_srvs.srv import Trigger
 
-from pneu_contract import contract, messages
+from pneu_contract import cdr, contract, messages, plausibility
 from pneu_contract.parameters import valve_range
 from pneu_experiment.judge import Rules
 from pneu_experiment.peers import PlantClient
@@ -33,6 +39,7 @@ from pneu_runtime.program import POLL_PERIOD
 DISCOVERY_SETTLE = 0.5  # [s] for the recorder's subscriptions to match before the plant ticks
 HOME_REST = 0.3  # [s] the piston must stay within home_tolerance this long to count as at rest
 TAIL_WAIT = 1.0  # [s] after the last state, for the other streams' last messages
+PROBE = 0.1  # [s] of readings a physical rig's plausibility is judged on before each trial
 
 
 def volts(valve) -> str:
@@ -41,7 +48,24 @@ def volts(valve) -> str:
 
 def decode_state(data: bytes) -> tuple:
     """(stamp [ns], position [m], velocity [m/s], force [N]) of a serialized JointState."""
-    return messages.joint_state_values(deserialize_message(data, JointState))
+    return cdr.state_values(data)
+
+
+def decode_pressure(data: bytes) -> tuple:
+    """(stamp [ns], pressure [Pa]) of a serialized FluidPressure (the plant's layout at fixed
+    offsets, any other deserialized)."""
+    values = cdr.PRESSURE.read(data)
+    if values is not None:
+        return values
+    return messages.pressure_value(deserialize_message(data, FluidPressure))
+
+
+def supply_of(trial) -> float | None:
+    """The trial's supply pressure [Pa gauge] from its design's factors (None: not a factor)."""
+    for factor in trial.design.factors:
+        if factor.parameter == 'supply_pressure':
+            return trial.factors[factor.name] * factor.to_si
+    return None
 
 
 class EmulatorRig:
@@ -93,7 +117,14 @@ class EmulatorRig:
     def rules(self, offered) -> Rules:
         return Rules(grid=True, answered_grid=self.clock_mode == 'lockstep',
                      loop_checked=self.clock_mode == 'realtime',
-                     limits=_limits(self.settings), record=_record_rules(self.settings))
+                     limits=_limits(self.settings), record=_record_rules(self.settings),
+                     vented_start=self._physics.get('initial_state') == 'vented')
+
+    def limits(self, trial) -> plausibility.Limits:
+        """The plant's stroke, the trial's supply and the plant's atmosphere."""
+        params = trial.params
+        return plausibility.Limits(params.stroke, params.supply_pressure,
+                                   params.atmospheric_pressure)
 
     def grid_topics(self) -> tuple:
         """The streams whose every tick the record holds (and, in lockstep, acknowledges)."""
@@ -187,12 +218,32 @@ class PhysicalRig:
     def grid_topics(self) -> tuple:
         return ()
 
+    def limits(self, trial) -> plausibility.Limits:
+        """The controller's stroke (the cylinder's) and the supply the design sets."""
+        return plausibility.Limits(self.node.stroke, supply_of(trial))
+
     def prepare(self, trial) -> int | str:
         self.operator_settings(trial)
-        problem = self.home()
-        if problem is not None:
-            return problem
+        problem = self.implausible(trial) or self.home()
+        if problem is not None:  # a homing that failed on readings in the wrong units says so
+            return self.implausible(trial) or problem
         return self.node.recorder.latest_state[0]
+
+    def implausible(self, trial) -> str | None:
+        """The plausibility rules on the latest ``PROBE`` of states and pressures."""
+        recorder = self.node.recorder
+        record = recorder.open(recorder.latest_state[0], PROBE)
+        try:
+            self.node.peers.spin_for(PROBE)
+        finally:
+            recorder.close()
+        states = sorted(decode_state(data) for _, _, data in record.messages.get(STATE, []))
+        pressures = [np.array([decode_pressure(data)[1] for _, _, data in
+                               record.messages.get(topic, [])]) for topic in PRESSURES]
+        problems = plausibility.stream_problems(
+            self.limits(trial), [s[0] for s in states], [s[1] for s in states],
+            [s[2] for s in states], [p if p.size else None for p in pressures])
+        return '; '.join(problems) or None
 
     def start(self, trial) -> None:
         self.node.controller.send_setpoint(trial.setpoint)

@@ -8,7 +8,9 @@ within ``peer_timeout`` with exit status 3. A silence that was the experiment's 
 did not run) is no peer's fault: the trial runs again. An incomplete record of a realtime or
 physical trial is run again up to ``RECORDING_RETRIES`` times, then marked failed; a lockstep
 record is complete by construction (the recorder window), so there an incomplete one is run
-again only when the experiment's own pause explains it.
+again only when the experiment's own pause explains it. Readings in the wrong units
+(``pneu_contract.plausibility``: a position beyond the stroke, a pressure below atmospheric)
+end the trial at once as failed with the reason, and fail a finished record with it.
 """
 
 from __future__ import annotations
@@ -21,11 +23,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pneu_analysis.jsonsafe import json_safe
-from pneu_contract import graph
+from pneu_contract import graph, plausibility
 from pneu_experiment.judge import judge
 from pneu_experiment.peers import GRAPH_SETTLE, OwnStallError, PeerError, PeerLostError
-from pneu_experiment.recorder import COMMAND, PERIOD_NS, STATE
-from pneu_experiment.rigs import decode_state
+from pneu_experiment.recorder import COMMAND, PERIOD_NS, PRESSURES, STATE
+from pneu_experiment.rigs import decode_pressure, decode_state
 from pneu_runtime.params import StartupError
 from pneu_runtime.program import settle_memory, stop_signals_interrupt
 from pneu_runtime.status import ExitStatus
@@ -33,6 +35,8 @@ from pneu_runtime.status import ExitStatus
 RECORDING_RETRIES = 2
 WINDOW_MARGIN = 5.0  # [s] of wall time beyond the duration before a trial window is given up
 GRAPH_CHECK_PERIOD = 0.5  # [s] between checks for a second commander during a trial
+# [s] between plausibility checks of the newest readings: a decode per stream, not per pass
+UNITS_CHECK_PERIOD = 0.02
 
 
 class RecordingGapError(RuntimeError):
@@ -41,6 +45,10 @@ class RecordingGapError(RuntimeError):
 
 class ResultsUnwritableError(RuntimeError):
     """The results folder is full or cannot be written: the run stops (exit 6)."""
+
+
+class ImplausibleError(RuntimeError):
+    """The driver's readings are not in the contract's units: the trial fails at once."""
 
 
 @dataclass
@@ -177,15 +185,20 @@ class Sequencer:
         node.driver_latencies = []
         window_started = time.monotonic()
         node.restart_peer_clocks()
+        units = rig.limits(trial)
         rig.start(trial)
         trips_before = node.driver_trips
         self.log.info(f'{trial.label}: recording {self.settings["duration"]:g} s')
         try:
-            self.record_window(record, trial)
+            self.record_window(record, trial, units)
         except (PeerLostError, OwnStallError) as lost:
             recorder.close()
             rig.after(lost if isinstance(lost, PeerLostError) else None)
             raise
+        except ImplausibleError as implausible:
+            recorder.close()
+            rig.after()
+            return trial.row(status=f'failed: {implausible}')
         rig.after()
         if rig.waits_for_diagnostics():
             self.await_diagnostics()
@@ -193,7 +206,8 @@ class Sequencer:
         pause = node.peers.longest_pause(since=window_started)
         self.log.info(f'{trial.label}: the experiment\'s own longest pause {pause * 1e3:.0f} ms')
         result = judge(record, trial.row(), rig.rules(recorder.offered), trial.setpoint,
-                       node.driver_trips - trips_before, node.driver_latencies, decode_state)
+                       node.driver_trips - trips_before, node.driver_latencies, decode_state,
+                       units, decode_pressure)
         node.driver_latencies = None
         self.write_record(trial, record, result)
         gap = result.get('_gap')
@@ -204,14 +218,14 @@ class Sequencer:
             raise RecordingGapError(gap)
         return {k: v for k, v in result.items() if not k.startswith('_')}
 
-    def record_window(self, record, trial: Trial) -> None:
+    def record_window(self, record, trial: Trial, units: plausibility.Limits) -> None:
         """Spin until the window is covered; PeerLostError if a peer stops in it, or the
         driver's clock steps, or the window outlasts its duration by WINDOW_MARGIN of wall
-        time."""
+        time; ImplausibleError if the latest readings break ``units``."""
         node, recorder = self.node, self.node.recorder
         last_ns = record.end_ns - PERIOD_NS
         live = sys.stderr.isatty()
-        shown = checked = started = time.monotonic()
+        shown = checked = units_checked = started = time.monotonic()
         # A driver clock runs at wall pace (lockstep does not: it runs as fast as it can).
         give_up = (started + self.settings['duration'] + WINDOW_MARGIN
                    if node.rig.clock_mode != 'lockstep' else float('inf'))
@@ -220,8 +234,9 @@ class Sequencer:
             node.check_peers_alive(record)
             now = time.monotonic()
             if recorder.stamp_step is not None:
-                at, step = recorder.stamp_step
-                raise PeerLostError('driver', f'driver clock stepped back {-step * 1e-9:.3f} s '
+                at, step = recorder.stamp_step  # (step: from one state to the next)
+                raise PeerLostError('driver', f'driver clock stepped back '
+                                              f'{(PERIOD_NS - step) * 1e-9:.3f} s '
                                               f'at t = {(at - record.start_ns) * 1e-9:.3f} s')
             if now > give_up:
                 raise PeerLostError('driver', f'the window of {self.settings["duration"]:g} s '
@@ -230,6 +245,9 @@ class Sequencer:
             if now - checked > GRAPH_CHECK_PERIOD:
                 checked = now
                 self.check_commanders()
+            if now - units_checked > UNITS_CHECK_PERIOD:
+                units_checked = now
+                check_latest_readings(recorder.latest_state, record, units)
             if live and now - shown > 0.25:
                 shown = now
                 done = max(recorder.latest_state[0] - record.start_ns, 0) * 1e-9 \
@@ -336,6 +354,17 @@ class Sequencer:
         analysed = self.analyse(['--confirmation', str(path)])
         return analysed or (ExitStatus.FAILED_TRIALS if row['status'].startswith('failed')
                             else ExitStatus.OK)
+
+
+def check_latest_readings(latest_state, record, units: plausibility.Limits) -> None:
+    """The plausibility rules on the newest state and the newest recorded pressures
+    (ImplausibleError)."""
+    problems = [] if latest_state is None else plausibility.stream_problems(
+        units, [latest_state[0]], [decode_state(latest_state[1])[1]],
+        pressures=[[decode_pressure(record.messages[topic][-1][2])[1]]
+                   if record.messages.get(topic) else None for topic in PRESSURES])
+    if problems:
+        raise ImplausibleError('; '.join(problems))
 
 
 def results_problem(path: Path, error: OSError) -> str:

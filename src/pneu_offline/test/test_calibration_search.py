@@ -1,9 +1,11 @@
 """The global stage's pieces and the identifiability report (issue 18), on synthetic inputs."""
 
+import math
+
 import numpy as np
 import pytest
 
-from pneu_offline.calibration.fit import UNDETERMINED, identifiability
+from pneu_offline.calibration.fit import UNDETERMINED, _covariance, identifiability
 from pneu_offline.calibration.search import latin_hypercube, soft_l1_cost
 
 
@@ -42,3 +44,17 @@ def test_well_separated_parameters_are_identified():
     report = identifiability(jacobian, 1.0, ['a', 'b', 'c'])
     assert report['identified'] and report['undetermined'] == []
     assert max(report['direction_errors']) < UNDETERMINED
+
+
+def test_a_parameter_without_effect_voids_only_its_own_error():
+    # The middle column is zero (a parameter the trials cannot inform): its error is inf, while
+    # the other two keep the errors of the problem without it (exact to 1e-9).
+    rng = np.random.default_rng(5)
+    jacobian = np.column_stack([rng.normal(size=500), np.zeros(500), rng.normal(size=500)]) * 10.0
+    scale = np.array([2.0, 1.0, 3.0])
+    errors, covariance, identifiable = _covariance(jacobian, 1.0, scale, np.ones(3, dtype=bool))
+    kept = [0, 2]
+    reduced = np.linalg.inv(jacobian[:, kept].T @ jacobian[:, kept])
+    np.testing.assert_allclose(errors[kept], np.sqrt(np.diag(reduced)) * scale[kept], rtol=1e-9)
+    assert errors[1] == math.inf and not identifiable
+    assert np.isnan(covariance[1]).all() and np.isnan(covariance[:, 1]).all()

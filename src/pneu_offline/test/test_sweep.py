@@ -75,6 +75,12 @@ def with_parameter(name, entry):
     pytest.param({**BASE, 'samples': 0}, 'samples', 'outside [1,', id='no-samples'),
     pytest.param({**BASE, 'design': 'nowhere.csv'}, 'design', 'is not a file', id='design'),
     pytest.param(['a', 'list'], 'spec', 'not a YAML mapping', id='not-a-mapping'),
+    pytest.param({**BASE, 'method': 'grid', 'samples': None},
+                 'parameters.coulomb_friction.distribution', 'a grid takes choices only',
+                 id='grid-range'),
+    pytest.param({**BASE, 'method': 'grid', 'parameters': {
+        'initial_state': BASE['parameters']['initial_state']}}, 'samples',
+                 'every combination (2)', id='grid-samples'),
 ])
 def test_a_bad_spec_is_one_line_naming_the_key_and_nothing_starts(tmp_path, capsys, document,
                                                                    key, words):
@@ -93,6 +99,17 @@ def test_each_sample_draws_from_the_seed_and_its_index_alone():
     values = small.values(small.unit_draws()[3])
     assert 2.0 <= values['coulomb_friction'] <= 5.0 and 40.0 <= values['error_gain'] <= 100.0
     assert values['initial_state'] in ('vented', 'retracted')
+
+
+def test_a_grid_runs_every_combination_the_first_unknown_slowest():
+    drawn = spec.parse({'method': 'grid', 'parameters': {
+        'error_gain': {'distribution': 'choice', 'choices': [40.0, 70.0, 100.0]},
+        'initial_state': {'distribution': 'choice', 'choices': ['vented', 'retracted']}}},
+        Path('.'))
+    assert drawn.rows == drawn.samples == 6
+    assert [tuple(drawn.values(u).values()) for u in drawn.unit_draws()] == [
+        (40.0, 'vented'), (40.0, 'retracted'), (70.0, 'vented'), (70.0, 'retracted'),
+        (100.0, 'vented'), (100.0, 'retracted')]
 
 
 def test_a_normal_draw_is_truncated_to_the_parameter_range():
@@ -126,6 +143,8 @@ def test_a_sample_equals_the_batch_path_and_the_analysis_run_directly(ctx):
             assert row[f'C_{response}_{factor}'] == share
     assert [row[f'holds_{v["conclusion"]}'] for v in verdicts] == \
         [v['holds_on_rig'] for v in verdicts]
+    assert (row['Ts_mean'], row['Ts_max'], row['OS_max']) == \
+        (settled['Ts'].mean(), settled['Ts'].max(), settled['OS'].max())
     assert row['fmax_median_dev'] == agreement['median_abs_relative_difference']
     assert row['fmax_max_dev'] == agreement['max_abs_relative_difference']
 
@@ -211,6 +230,12 @@ def test_the_summary_equals_a_direct_computation_from_the_dataset(ctx, in_proces
             expected = {str(q): float(np.quantile(values, q)) for q in summary.QUANTILES}
             found = result['contribution_pct'][response][factor]
             assert found == {'n': len(values), **expected}
+    page = (out / 'summary.md').read_text()
+    for number, entry in result['conclusions'].items():
+        assert f'| ({number}) {entry["text"]} | {entry["tested"]} | {entry["holds"]} | ' \
+               f'{entry["probability"]:.3f} (' in page
+    # 4 samples: too few for the given-data indices, and the summary says so
+    assert 'fewer than' in result['first_order']['Ts']['why_none']
 
 
 def test_sobol_indices_name_the_unknown_that_decides(tmp_path):
@@ -222,6 +247,26 @@ def test_sobol_indices_name_the_unknown_that_decides(tmp_path):
     names = ['m', 'Ps', 'd']
     table = pd.DataFrame({f'C_{r}_{f}': 100.0 * unit[:, 0] for r in RESPONSES for f in names})
     entry = summary.sobol_indices(table, drawn, names)['Ts']
-    assert entry['decides'] == 'coulomb_friction'
+    assert entry['decides'] == 'coulomb_friction' and entry['clear']
     assert entry['ST']['coulomb_friction'] == pytest.approx(1.0, abs=0.1)
     assert abs(entry['S1']['error_gain']) < 0.1 and abs(entry['ST']['error_gain']) < 0.1
+
+
+def test_first_order_indices_of_a_random_sample_name_the_unknown_that_decides():
+    """A synthetic dataset on 1,000 independent draws: %C of m on Ts set by the first unknown
+    alone, so its given-data first-order index is near 1 and the others' near 0 (tolerance 0.1,
+    well above the estimator's bias of about 10 classes / 1,000 values); %C of Ps on OS set by
+    the first and the third alike, so neither is clear of the other."""
+    drawn = spec.parse({**BASE, 'samples': 1000}, Path('.'))
+    unit = drawn.unit_draws()
+    names = ['m', 'Ps', 'd']
+    table = pd.DataFrame({'sample': np.arange(1000),
+                          **{f'C_{r}_{f}': 100.0 * unit[:, 0] for r in RESPONSES for f in names}})
+    table['C_OS_Ps'] = 50.0 * (unit[:, 0] + unit[:, 2])
+    found = summary.first_order_indices(table, drawn, names)
+    assert found['OS']['decides'] in ('coulomb_friction', 'error_gain')
+    assert not found['OS']['clear']
+    entry = found['Ts']
+    assert entry['decides'] == 'coulomb_friction' and entry['clear'] and entry['n'] == 1000
+    assert entry['S1']['coulomb_friction'] == pytest.approx(1.0, abs=0.1)
+    assert abs(entry['S1']['error_gain']) < 0.1 and abs(entry['S1']['initial_state']) < 0.1

@@ -26,10 +26,12 @@ Clock modes (parameter ``clock_mode``, fixed at start):
   (``RecorderWindow``): a lockstep record loses nothing, whatever the load.
 
 The loop (``run``): a ``StreamLoop`` takes the commands without an executor pass each,
-and waits for them until the next deadline; services, parameters and the 1 Hz /diagnostics run
-in an executor pass when they are due. ``realtime_priority`` > 0 runs every thread of the
-process under SCHED_FIFO at that priority and ``cpu`` pins it to a core, where the system
-permits (else one log line says why not; see ``apply_scheduling``).
+and waits for them until the next deadline (once the state is answered it sleeps until then);
+services, parameters and the 1 Hz /diagnostics are polled at least every
+``StreamLoop.POLL_INTERVAL`` (5 ms) and run in an executor pass when they are ready.
+``realtime_priority`` > 0 runs every thread of the process under SCHED_FIFO at that priority
+and ``cpu`` pins it to a core, where the system permits (else one log line says why not; see
+``apply_scheduling``).
 
 /diagnostics, besides the contract's keys, reports the loop's quality over each period: states
 published and answered, answered before the next tick, the tick period error (p99, max: the wall
@@ -463,7 +465,10 @@ def spin_once(node: PlantNode, loop: StreamLoop, deadline: float,
         node.resend_unanswered()
         return deadline
     now = time.monotonic()
-    if now >= deadline - WAKE_EARLY:
+    # Once a valid command answered the state published last, nothing more is waited for
+    # before the next tick: a plain sleep costs a fraction of a wait set's pass.
+    answered = node.active and node.last_answered_ns == node.tick_count * TICK_NS
+    if now >= deadline - WAKE_EARLY or answered:
         if now < deadline:
             time.sleep(deadline - now)
         deadline = node.realtime_step(time.monotonic())

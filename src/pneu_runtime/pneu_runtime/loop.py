@@ -1,4 +1,4 @@
-"""The executor-free loop of a 1 kHz node: one wait set, stream messages taken directly."""
+"""The executor-free loop of a 1 kHz node: a small wait set for the streams, the rest polled."""
 
 from __future__ import annotations
 
@@ -10,59 +10,106 @@ from rclpy.subscription import Subscription
 
 
 class StreamLoop:
-    """A node's loop in which the 1 kHz streams cost no executor pass.
+    """A node's loop in which the 1 kHz streams cost no executor pass and little else.
 
-    One wait set, sized once, holds the node's subscriptions, timers, clients and services.
-    When it wakes, the messages of the ``streams`` subscriptions are taken directly and handed
-    to their callbacks (a few microseconds each, as ``rclpy.wait_for_message`` takes its one);
-    only when something else is ready (a service, a timer, another subscription) does a
-    SingleThreadedExecutor pass run it. The QoS event handlers (one per endpoint, ~3 us each
-    to add and check, every wake) are left to an executor pass at least every
-    ``HOUSEKEEPING_PERIOD``.
-    A SingleThreadedExecutor pass per message costs 150-250 us on this machine (it builds a wait
-    set and a timeout timer every call): a ping-pong with it makes about 1800 round trips a
-    second, with this loop about twice as many (bench/pingpong.py).
+    Two wait sets, each sized once (again only when the node's entities change):
+
+    * the streams' own, which a pass waits on: only the ``streams`` subscriptions, so a wake-up
+      re-adds two or three handles, not the 15-25 entities of a node with parameter and
+      lifecycle services (each add a Python->C call, 1-2 us on this machine);
+    * a full one (every subscription, timer, client and service of the node), polled with a zero
+      timeout at most every ``POLL_INTERVAL``: services, clients, timers and other subscriptions
+      wait at most that long for their pass (lifecycle, parameters and resets come between
+      trials, a timer is the 1 Hz /diagnostics). Only when the poll finds one of them ready does
+      a SingleThreadedExecutor pass run it (it builds its own wait set and a timeout timer
+      every call: 150-250 us on this machine), and the next pass polls again, until none is.
+
+    The messages of the streams are taken directly and handed to their callbacks (a few
+    microseconds each, as ``rclpy.wait_for_message`` takes its one). The QoS event handlers
+    (one per endpoint, ~3 us each to add and check) are left to an executor pass at least every
+    ``HOUSEKEEPING_PERIOD``. A node without streams waits on the full wait set itself, so its
+    services and replies are handled as they come.
+
+    ``batch_period`` > 0 (a recorder that acknowledges nothing) waits on no stream at all: each
+    pass sleeps until the next poll, ``batch_period`` after the previous one, and the poll
+    drains every queue in one go (the queues must hold that period's messages); a stream's
+    ``batch_callback`` gets the whole pass's messages at once.
 
     Parameters
     ----------
     node : rclpy.node.Node
-        The node; its entities may change (the wait set is sized again when they do).
+        The node; its entities may change (the full wait set is sized again when they do).
     streams : sequence of rclpy.subscription.Subscription
         Subscriptions of ``node`` whose messages are taken without the executor.
     """
 
     HOUSEKEEPING_PERIOD = 1.0  # [s]
+    POLL_INTERVAL = 0.005  # [s] the longest a service, client or timer waits for its pass
 
     def __init__(self, node, streams=()):
         self.node = node
-        self._housekept = time.monotonic()
-        self.streams = {subscription.handle.pointer: subscription for subscription in streams}
         self.executor = SingleThreadedExecutor(context=node.context)
         self.executor.add_node(node)
-        self._shape = None
-        self._wait_set = None
+        self.batch_period = 0.0  # [s]
         self._context = node.context.handle
+        self._streams = {}  # handle pointer -> (subscription, callback, with info, batch)
+        self._stream_set = None  # the streams' wait set
+        self._full_set, self._full_shape = None, None
+        self._poll_due = 0.0  # [s] monotonic: the first pass polls
+        self._housekept = time.monotonic()
+        for subscription in streams:
+            self.add_stream(subscription)
 
-    def _entities(self):
-        node = self.node
-        return (list(node.subscriptions), list(node.timers), list(node.clients),
-                list(node.services))
-
-    def _sized_wait_set(self, entities):
-        shape = tuple(len(group) for group in entities)
-        if shape != self._shape:
-            self._wait_set = rclpy_implementation.WaitSet(shape[0], 0, *shape[1:], 0,
-                                                          self._context)
-            self._shape = shape
-        return self._wait_set
+    def add_stream(self, subscription, batch_callback=None) -> None:
+        """Take ``subscription``'s messages directly from now on (it must belong to the node).
+        ``batch_callback``: called with the list of (message, info) pairs taken in one pass
+        (info: ``source_timestamp`` and ``received_timestamp`` [ns]) instead of the
+        subscription's callback once a message (an executor pass that takes a message first
+        still calls that)."""
+        with_info = subscription._callback_type is Subscription.CallbackType.WithMessageInfo
+        self._streams[subscription.handle.pointer] = (subscription, subscription.callback,
+                                                      with_info, batch_callback)
+        self._stream_set = rclpy_implementation.WaitSet(len(self._streams), 0, 0, 0, 0, 0,
+                                                        self._context)
 
     def spin_once(self, timeout: float) -> bool:
-        """Wait at most ``timeout`` [s] for anything of the node; take every waiting stream
-        message (its callback runs) and run one executor pass if anything else is ready.
+        """Wait at most ``timeout`` [s] for the streams; take every waiting stream message (its
+        callback runs); poll the rest when due (and run an executor pass if any is ready).
         Returns True if anything was handled."""
-        entities = self._entities()
-        subscriptions, timers, clients, services = entities
-        wait_set = self._sized_wait_set(entities)
+        now = time.monotonic()
+        if not self._streams:
+            return self._poll(timeout)
+        if now >= self._poll_due:
+            if self._poll(0.0):
+                return True
+        wait = max(min(timeout, self._poll_due - now), 0.0)
+        if self.batch_period > 0.0:
+            time.sleep(wait)
+            return time.monotonic() >= self._poll_due and self._poll(0.0)
+        wait_set = self._stream_set
+        wait_set.clear_entities()
+        for subscription, _, _, _ in self._streams.values():
+            wait_set.add_subscription(subscription.handle)
+        wait_set.wait(int(wait * 1e9))
+        return bool(self.take_streams(wait_set.get_ready_entities('subscription')))
+
+    def _poll(self, timeout: float) -> bool:
+        """Wait at most ``timeout`` [s] on the full wait set; take the streams that are ready and
+        run an executor pass if anything else is (or housekeeping is due). True if anything
+        was handled. The next poll is due at once if anything besides the streams was ready
+        (an executor pass runs one callback), else after ``POLL_INTERVAL`` (``batch_period``)."""
+        node = self.node
+        subscriptions, timers = list(node.subscriptions), list(node.timers)
+        clients, services = list(node.clients), list(node.services)
+        shape = (len(subscriptions), len(timers), len(clients), len(services))
+        if not any(shape):  # rcl refuses to wait on nothing
+            time.sleep(timeout)
+            return False
+        if shape != self._full_shape:
+            self._full_set = rclpy_implementation.WaitSet(shape[0], 0, *shape[1:], 0,
+                                                          self._context)
+            self._full_shape = shape
+        wait_set = self._full_set
         wait_set.clear_entities()
         for subscription in subscriptions:
             wait_set.add_subscription(subscription.handle)
@@ -82,34 +129,32 @@ class StreamLoop:
         if other or now - self._housekept > self.HOUSEKEEPING_PERIOD:
             self._housekept = now
             self.executor.spin_once(timeout_sec=0.0)
+        self._poll_due = now if other else now + (self.batch_period or self.POLL_INTERVAL)
         return bool(handled or other)
 
     def take_streams(self, ready=None) -> list:
         """Take every message waiting on the streams (those in ``ready``, a list of handle
         pointers; default all) and run their callbacks; return the pointers taken from."""
         taken_from = []
-        for pointer, subscription in self.streams.items():
+        for pointer, (subscription, callback, with_info, batch) in self._streams.items():
             if ready is not None and pointer not in ready:
                 continue
             taken_from.append(pointer)
-            callback = subscription.callback
-            with_info = subscription._callback_type is Subscription.CallbackType.WithMessageInfo
-            for message, info in take_messages(subscription, with_info=True):
-                if with_info:  # info: source and received timestamps [ns]
+            taken = take_messages(subscription, with_info=True)
+            if batch is not None:
+                if taken:
+                    batch(taken)
+            elif with_info:
+                for message, info in taken:
                     callback(message, info)
-                else:
+            else:
+                for message, _ in taken:
                     callback(message)
         return taken_from
-
-    def add_stream(self, subscription) -> None:
-        """Take ``subscription``'s messages directly from now on (it must belong to the
-        node)."""
-        self.streams[subscription.handle.pointer] = subscription
 
     def close(self) -> None:
         self.executor.remove_node(self.node)
         self.executor.shutdown(timeout_sec=0.0)
-
 
 
 def take_messages(subscription, with_info: bool = False) -> list:

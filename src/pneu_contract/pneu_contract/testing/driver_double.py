@@ -33,11 +33,20 @@ Options (the defaults are the emulator's rig: 25 mm bore, 5.5 kg, 200 mm, 0.4 MP
   --bore M, --mass KG, --stroke M, --supply-pressure PA (gauge), --fill-time S,
   --viscous-friction N*s/m, --coulomb-friction N, --dead-length M
   --seed N                 noise seed (default 1)
+  --start-position M       the piston's position at start [m] (default 0, the chamber-1 end)
+  --declare-valve-range    declare valve_min/centre/max_voltage (read-only parameters, with
+                           parameter services) as the contract asks; by default the double
+                           declares none, like a driver in C
 Deliberately broken doubles (each fails one check of ``check_driver``):
   --ignore-commands        the valve stays centred whatever is commanded (a dead amplifier)
   --no-fail-safe           holds the last finite command forever, answers to any state or joint
                            (the bug of issue #9: NaN commands kept the valve open)
   --rate 500               samples at 500 Hz
+Faults a lab makes (issue #17; the experiment and ``check_driver`` must name them):
+  --position-scale K       positions published K times too large (1000: in mm)
+  --gauge-pressures        pressures published gauge (absolute - 101.325 kPa), not absolute
+  --clock-step S AFTER     the stamps jump by S seconds (negative: back), once, AFTER seconds
+                           after the first non-zero setpoint on ``setpoint`` (a trial's step)
 
 It starts in well under 2 s (rclpy and pneu_contract only) and stops cleanly on SIGINT/SIGTERM.
 """
@@ -53,7 +62,9 @@ from dataclasses import dataclass
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64
 
 from pneu_contract import cdr, contract, messages
 from pneu_contract.contract import CommandGate, ValveRange
@@ -151,6 +162,12 @@ def parse_options(argv):
     parser.add_argument('--seed', type=int, default=1)
     parser.add_argument('--ignore-commands', action='store_true')
     parser.add_argument('--no-fail-safe', action='store_true')
+    parser.add_argument('--start-position', type=float, default=0.0)
+    parser.add_argument('--declare-valve-range', action='store_true')
+    parser.add_argument('--position-scale', type=float, default=1.0)
+    parser.add_argument('--gauge-pressures', action='store_true')
+    parser.add_argument('--clock-step', type=float, nargs=2, default=None,
+                        metavar=('S', 'AFTER'))
     options = parser.parse_args(argv)
     if not 1.0 <= options.rate <= 10_000.0:
         parser.error(f'--rate {options.rate:g} Hz must be in [1, 10000] Hz')
@@ -164,6 +181,16 @@ def parse_options(argv):
                                 options.viscous_friction, options.coulomb_friction)
     except ValueError as error:
         parser.error(str(error))
+    if not 0.0 <= options.start_position <= options.stroke:
+        parser.error(f'--start-position {options.start_position:g} m must be in [0, '
+                     f'{options.stroke:g}] m')
+    if not (math.isfinite(options.position_scale) and options.position_scale > 0.0):
+        parser.error(f'--position-scale {options.position_scale:g} must be a positive factor')
+    if options.clock_step and not (math.isfinite(sum(options.clock_step))
+                                   and options.clock_step[1] >= 0.0):
+        parser.error(f'--clock-step {options.clock_step[0]:g} {options.clock_step[1]:g}: S must '
+                     'be finite and AFTER in [0, inf) s')
+    options.piston.x = options.start_position
     return options
 
 
@@ -173,7 +200,13 @@ class DriverDouble:
 
     def __init__(self, options):
         self.options = options
-        self.node = rclpy.create_node(options.name, start_parameter_services=False)
+        self.node = rclpy.create_node(options.name,
+                                      start_parameter_services=options.declare_valve_range)
+        if options.declare_valve_range:
+            for name, value in (('valve_min_voltage', options.valve.minimum),
+                                ('valve_centre_voltage', options.valve.centre),
+                                ('valve_max_voltage', options.valve.maximum)):
+                self.node.declare_parameter(name, value, ParameterDescriptor(read_only=True))
         self.piston = options.piston
         self.valve = options.valve
         self.gate = CommandGate(self.valve, options.watchdog_timeout)
@@ -200,6 +233,33 @@ class DriverDouble:
             DiagnosticArray, messages.DIAGNOSTICS_TOPIC, 10)
         self.commands = self.node.create_subscription(
             JointState, messages.COMMAND_TOPIC, lambda data: None, messages.SENSOR_QOS, raw=True)
+        self.step_at_ns = None  # --clock-step: when the stamps jump (monotonic clock)
+        self.setpoints = self.node.create_subscription(
+            Float64, messages.SETPOINT_TOPIC, lambda message: None, messages.SETPOINT_QOS) \
+            if options.clock_step else None
+
+    def serve_parameters(self) -> None:
+        """--declare-valve-range: answer the parameter services' requests waiting (the double
+        runs no executor: its streams are taken in its own loop)."""
+        for service in self.node.services:
+            while True:
+                with service.handle:
+                    request, header = service.handle.service_take_request(
+                        service.srv_type.Request)
+                if header is None:
+                    break
+                service.send_response(service.callback(request, service.srv_type.Response()),
+                                      header)
+
+    def clock_step(self, now_ns: int) -> None:
+        """--clock-step: arm on the first non-zero setpoint, then step the epoch once."""
+        if self.step_at_ns is None:
+            if any(message.data != 0.0 for message in take_messages(self.setpoints)):
+                self.step_at_ns = now_ns + int(self.options.clock_step[1] * 1e9)
+        elif self.step_at_ns > 0 and now_ns >= self.step_at_ns:
+            self.epoch_ns += int(self.options.clock_step[0] * 1e9)
+            self.step_at_ns = 0  # (done: once)
+            self.log.warn(f'clock stepped by {self.options.clock_step[0]:+g} s (--clock-step)')
 
     # -- commands -----------------------------------------------------------------------------
     def take_commands(self, now: float) -> None:
@@ -234,8 +294,10 @@ class DriverDouble:
     def publish_sample(self, sample_ns: int) -> None:
         """The transducers' readings of the piston now, stamped ``sample_ns`` (system clock)."""
         piston, rng, options = self.piston, self.random, self.options
-        position = quantise(piston.x + rng.gauss(0.0, options.position_noise), piston.stroke, 16)
-        pressures = [quantise(p + rng.gauss(0.0, options.pressure_noise), 1.0e6, 12)
+        position = options.position_scale * quantise(
+            piston.x + rng.gauss(0.0, options.position_noise), piston.stroke, 16)
+        offset = ATMOSPHERE if options.gauge_pressures else 0.0
+        pressures = [quantise(p - offset + rng.gauss(0.0, options.pressure_noise), 1.0e6, 12)
                      for p in (piston.p1, piston.p2)]
         # No velocity transducer: velocity is left out.
         self.joint_publisher.publish(cdr.SENSOR_STATE.pack(
@@ -267,8 +329,11 @@ class DriverDouble:
         self.log.info(f'driver double up: {self.options.rate:g} Hz, valve '
                       f'{self.valve.minimum:g}-{self.valve.maximum:g} V (centre '
                       f'{self.valve.centre:g} V)' + ''.join(
-                          f', {flag}' for flag in ('ignore_commands', 'no_fail_safe')
-                          if getattr(self.options, flag)))
+                          f', {flag}' for flag in ('ignore_commands', 'no_fail_safe',
+                                                   'declare_valve_range', 'gauge_pressures',
+                                                   'position_scale', 'clock_step')
+                          if getattr(self.options, flag) is True
+                          or getattr(self.options, flag) not in (False, None, 1.0)))
         period = self.period_ns
         next_ns = time.monotonic_ns()
         diagnostics_ns = next_ns + int(contract.DIAGNOSTICS_PERIOD * 1e9)
@@ -286,11 +351,15 @@ class DriverDouble:
                 next_ns = now_ns
                 continue
             now = now_ns * 1e-9
+            if self.setpoints is not None:
+                self.clock_step(now_ns)
             self.take_commands(now)
             opening = self.valve.opening(self.valve_voltage(now))
             self.piston.step(opening, period * 1e-9)
             self.publish_sample(self.epoch_ns + sample_ns)
             next_ns += period
+            if self.options.declare_valve_range and self.samples % 10 == 0:
+                self.serve_parameters()  # every 10 ms
             if now_ns >= diagnostics_ns:
                 self.publish_diagnostics((now_ns - diagnostics_start) * 1e-9)
                 diagnostics_start = now_ns

@@ -56,10 +56,10 @@ Method (each a documented choice):
   words, the combinations the data leave undetermined (``fit.identifiability``).
 * Standard errors: covariance s^2 (J^T J)^-1 from the (loss-weighted) Jacobian J of the
   normalised residuals at the optimum (SVD pseudo-inverse; a rank-deficient J leaves the
-  parameters unidentified: infinite errors), s^2 = 2 cost / (n - p), the residual variance per
-  degree of freedom, so errors stay honest when a noise scale is mis-stated. They assume
-  independent residuals: the time-correlated model error of a physical rig makes them a lower
-  bound.
+  parameters of its null directions unidentified: infinite errors; the others keep theirs),
+  s^2 = 2 cost / (n - p), the residual variance per degree of freedom, so errors stay honest
+  when a noise scale is mis-stated. They assume independent residuals: the time-correlated
+  model error of a physical rig makes them a lower bound.
 * A trial the model cannot follow is an error: a recorded position outside the stroke, a
   pressure that is not absolute, a residual RMS above ``--max-residual`` noise scales after the
   fit (only after the global stage; the message names the worst trial and signal and says

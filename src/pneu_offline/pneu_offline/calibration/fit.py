@@ -26,6 +26,9 @@ LOSS_SCALE = 3.0  # [noise scales] where the soft-L1 loss turns from quadratic t
 DIFF_STEP = 1.0e-5
 # A combination of relative parameter changes whose standard error exceeds this is undetermined.
 UNDETERMINED = 0.01
+# An unknown with a component above this in a null direction of the Jacobian is not determined
+# (far above the SVD's rounding, 1e-16, far below any real share in a trade-off).
+NULL_COMPONENT = 1e-9
 
 
 @dataclass
@@ -34,7 +37,8 @@ class Fit:
     account.
 
     ``standard_errors`` is None for a parameter at a bound (no error estimate there) and inf
-    for all when the data do not identify them (``identifiable`` false). ``initial_states``:
+    for a parameter in a combination the data do not determine at all (a null direction of the
+    Jacobian: ``identifiable`` false); the others keep their errors. ``initial_states``:
     per trial, the fitted initial state [x, v, P1, P2, spool]; ``initial_errors``: per trial,
     signal -> standard error [m or Pa] of its fitted initial value.
     """
@@ -132,9 +136,10 @@ def fit(trials, free, noise: dict, start_values: dict | None = None) -> Fit:
 
     started = time.perf_counter()
     z0 = (np.array(start) - origin) / scale
+    # x_scale 'jac' as in the global stage's local fits (search._local).
     result = least_squares(residuals, z0, bounds=((np.array(low) - origin) / scale,
                                                   (np.array(high) - origin) / scale),
-                           x_scale=1.0, loss=LOSS, f_scale=LOSS_SCALE, diff_step=DIFF_STEP,
+                           x_scale='jac', loss=LOSS, f_scale=LOSS_SCALE, diff_step=DIFF_STEP,
                            jac_sparsity=sparsity.tocsr(), method='trf')
     seconds = time.perf_counter() - started
     named, states0 = unpack(result.x)
@@ -143,18 +148,8 @@ def fit(trials, free, noise: dict, start_values: dict | None = None) -> Fit:
     # Covariance of the unknowns not held by a bound (a bound fixes its unknown).
     jacobian = result.jac.toarray() if hasattr(result.jac, 'toarray') else result.jac
     inside = result.active_mask == 0
-    _, singular, vt = np.linalg.svd(jacobian[:, inside], full_matrices=False)
-    threshold = np.finfo(float).eps * max(jacobian.shape) * (singular[0] if singular.size else 0)
-    identifiable = bool(singular.size and singular[0] > 0.0 and np.all(singular > threshold))
-    errors = np.full(offset, math.nan)
-    covariance = np.full((offset, offset), math.nan)
-    if identifiable:
-        block = (vt.T / singular ** 2) @ vt * residual_variance
-        block *= np.outer(scale[inside], scale[inside])
-        covariance[np.ix_(inside, inside)] = block
-        errors[inside] = np.sqrt(np.diag(block))
-    elif singular.size:
-        errors[inside] = math.inf
+    errors, covariance, identifiable = _covariance(jacobian[:, inside], residual_variance,
+                                                   scale[inside], inside)
     correlation = covariance[:p, :p] / np.outer(errors[:p], errors[:p])
     report = identifiability(jacobian[:, :p], residual_variance, [q.name for q in free])
     return Fit(identifiability=report, free=list(free), values=named,
@@ -171,6 +166,34 @@ def fit(trials, free, noise: dict, start_values: dict | None = None) -> Fit:
                n_residuals=int(n), nfev=int(result.nfev), njev=int(result.njev or 0),
                message=str(result.message), seconds=seconds)
 
+
+def _covariance(jacobian: np.ndarray, residual_variance: float, scale: np.ndarray,
+                inside: np.ndarray) -> tuple:
+    """(errors, covariance, identifiable) of all unknowns from the Jacobian of those ``inside``
+    the bounds (the others: NaN, no estimate at a bound).
+
+    The SVD pseudo-inverse s^2 (J^T J)^+ covers the determined combinations. An unknown with a
+    component in a null direction (a singular value at rounding level) is not determined: its
+    error is inf and its covariances NaN, while the unknowns outside every null direction keep
+    their errors (a parameter the trials cannot inform does not void the others).
+    """
+    count = inside.size
+    errors, covariance = np.full(count, math.nan), np.full((count, count), math.nan)
+    _, singular, vt = np.linalg.svd(jacobian, full_matrices=False)
+    if not singular.size:
+        return errors, covariance, False
+    threshold = np.finfo(float).eps * max(jacobian.shape) * singular[0]
+    kept = singular > threshold
+    block = (vt[kept].T / singular[kept] ** 2) @ vt[kept] * residual_variance
+    block *= np.outer(scale, scale)
+    undetermined = np.any(np.abs(vt[~kept]) > NULL_COMPONENT, axis=0)
+    block[undetermined, :] = math.nan
+    block[:, undetermined] = math.nan
+    covariance[np.ix_(inside, inside)] = block
+    inner = np.sqrt(np.diag(block))
+    inner[undetermined] = math.inf
+    errors[inside] = inner
+    return errors, covariance, bool(kept.all())
 
 
 def identifiability(jacobian: np.ndarray, residual_variance: float, names) -> dict:

@@ -25,7 +25,12 @@ from pneu_offline.calibration.loading import (
     STATE_COLUMN,
     Trial,
 )
-from pneu_offline.calibration.search import COARSE_PER_PARAMETER, LOCAL_STARTS, Search
+from pneu_offline.calibration.search import (
+    COARSE_PER_PARAMETER,
+    LOCAL_STARTS,
+    STAGE_SUBSTEPS,
+    Search,
+)
 from pneu_plant.model import PlantParams
 
 OUTPUT_FILES = ('calibrated.yaml', 'calibration.json', 'calibration.html')
@@ -148,8 +153,9 @@ def report_html(result: dict, figures: list[str]) -> str:
         f'{result["seconds"]:.2f} s. Optimiser: {html.escape(result["optimizer_message"])}</p>',
     ]
     if not result['identifiable']:
-        parts.append('<p><b>The data do not identify the free parameters (rank-deficient '
-                     'Jacobian): their standard errors are infinite.</b></p>')
+        parts.append('<p><b>The data do not determine every free parameter (rank-deficient '
+                     'Jacobian): the standard errors of those in an undetermined combination '
+                     'are infinite (blank above).</b></p>')
     parts += _identifiability_html(result['identifiability'], names)
     parts += _global_stage_html(result['global_stage'], names)
     parts += ['<h3>Correlation of the estimates</h3>', table(correlation, ['', *names]),
@@ -296,9 +302,12 @@ def write_outputs(out: Path, trials, base: PlantParams, base_source: str, fitted
             'global_stage': f'Latin hypercube of {COARSE_PER_PARAMETER} points per free '
                             'parameter over the bounds (log-uniform), one replay each; local '
                             f'fits of the free parameters from the base set and the '
-                            f'{LOCAL_STARTS} best distinct points; the best starts the full fit',
+                            f'{LOCAL_STARTS} best distinct points; the best starts the full fit; '
+                            f'the stage integrates with at most {STAGE_SUBSTEPS} substeps per '
+                            'tick',
             'loss': f'{LOSS}, f_scale = {LOSS_SCALE:g} noise scales (scipy least_squares, trf)',
-            'scaling': 'parameters fitted as value / start (or / bound width for a zero start); '
+            'scaling': 'parameters fitted as value / start (or / bound width for a zero start), '
+                       'the trust region scaled by the Jacobian\'s column norms; '
                        f'Jacobian by finite differences, relative step {DIFF_STEP:g}',
             'bounds': 'ParameterSpec range, for a positive start narrowed to [start / '
                       f'{DEFAULT_BOUND_FACTOR:g}, {DEFAULT_BOUND_FACTOR:g} start], then by '

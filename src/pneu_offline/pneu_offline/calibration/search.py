@@ -6,7 +6,9 @@ Method: a Latin hypercube of ``COARSE_PER_PARAMETER`` points per free parameter 
 (log-uniform for positive bounds: the bounds span a factor of 100), each trial replayed once per
 point (all points in one parallel replay), the recorded initial values held. The local fit then
 runs, free parameters only, from the base set and from the ``LOCAL_STARTS`` best distinct points;
-the best of those starts the full fit (``fit.fit``: parameters and initial values).
+the best of those starts the full fit (``fit.fit``: parameters and initial values). The whole
+stage integrates with at most ``STAGE_SUBSTEPS`` substeps per tick, the full fit with the trials'
+own.
 """
 
 from __future__ import annotations
@@ -30,6 +32,11 @@ SAME_COST = 0.01  # starts within 1 % of the best cost ended at the best
 SAME_VALUES = 0.01  # and within 1 % of its values found the best again
 CLOSE_SECOND = 0.10  # a second minimum within 10 % of the best cost is a real ambiguity
 LOCAL_TOLERANCE = 1e-4  # ftol and xtol of the starts' local fits (the final fit refines)
+# The stage integrates with at most this many substeps per 1 ms tick (the default set has 20):
+# it halves the stage's cost, and on the issue-18 case it moved the starts' optimum by 0.5 % at
+# most (the exponential Euler of the pressures is stable at any step), well inside the basin
+# the full fit, at the trials' own substeps, then refines.
+STAGE_SUBSTEPS = 10
 
 
 @dataclass
@@ -134,11 +141,16 @@ def soft_l1_cost(residuals: np.ndarray, f_scale: float) -> float:
     return float(0.5 * f_scale ** 2 * np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))
 
 
+def _coarse(params, values: dict):
+    """``params`` with ``values``, integrated with at most ``STAGE_SUBSTEPS`` substeps."""
+    return dataclasses.replace(params, substeps=min(params.substeps, STAGE_SUBSTEPS), **values)
+
+
 def _coarse_costs(trials, free, values, noise, masks, f_scale) -> np.ndarray:
     """The cost at each row of ``values``, the trials of all points replayed in one call."""
     rows = [dict(zip([p.name for p in free], map(float, point), strict=True)) for point in values]
     simulated = simulate_many([t for _ in rows for t in trials],
-                              [dataclasses.replace(t.params, **row) for row in rows
+                              [_coarse(t.params, row) for row in rows
                                for t in trials])
     costs = np.empty(len(rows))
     for k in range(len(rows)):
@@ -159,18 +171,19 @@ def _local(trials, free, start, noise, masks, loss, f_scale, diff_step):
 
     def residuals(z):
         named = dict(zip(names, map(float, z * scale), strict=True))
-        simulated = simulate_many(trials, [dataclasses.replace(t.params, **named)
-                                           for t in trials])
+        simulated = simulate_many(trials, [_coarse(t.params, named) for t in trials])
         if not all(np.all(np.isfinite(s)) for s in simulated):
             return np.full(sum(int(m[s].sum()) for m in masks for s in SIGNALS), 1e6)
         return np.concatenate([trial_residuals(t, s, noise, m)
                                for t, s, m in zip(trials, simulated, masks, strict=True)])
 
+    # x_scale 'jac' (the trust region scaled by the Jacobian's column norms): 65 evaluations
+    # for the starts of the issue-18 case instead of 89 at unit scale, the same optimum.
     result = least_squares(residuals, np.asarray(start) / scale,
                            bounds=(np.array([p.low for p in free]) / scale,
                                    np.array([p.high for p in free]) / scale),
                            loss=loss, f_scale=f_scale, diff_step=diff_step, method='trf',
-                           ftol=LOCAL_TOLERANCE, xtol=LOCAL_TOLERANCE)
+                           x_scale='jac', ftol=LOCAL_TOLERANCE, xtol=LOCAL_TOLERANCE)
     return result.x * scale, float(result.cost), int(result.nfev)
 
 

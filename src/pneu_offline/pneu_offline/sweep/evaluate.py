@@ -91,7 +91,9 @@ def columns(spec: Spec, factor_names) -> dict:
     dict
         {column: pandas dtype}: ``sample``; each uncertain parameter [SI] (``object`` for a
         choice of names); ``C_<response>_<factor>`` [%] (the %C of the main-effects ANOVA);
-        ``holds_<conclusion>`` (boolean); ``settled`` (trials); ``fmax_median_dev`` and
+        ``holds_<conclusion>`` (boolean); ``settled`` (trials); ``Ts_mean`` and ``Ts_max``
+        [s], ``OS_max`` [%] (over the settled trials: how fast and how calm the rig is, what
+        ``bench/tune_gains.py`` chooses the gains by); ``fmax_median_dev`` and
         ``fmax_max_dev`` (|rig / Table 4 - 1| over Table 4's consistent rows, [1]); ``error``
         (why the sample's plant is invalid, empty otherwise).
     """
@@ -102,7 +104,8 @@ def columns(spec: Spec, factor_names) -> dict:
     for response in RESPONSES:
         found.update({f'C_{response}_{f}': 'float64' for f in factor_names})
     found.update({f'holds_{c}': 'boolean' for c in CONCLUSIONS})
-    found.update({'settled': 'int64', 'fmax_median_dev': 'float64', 'fmax_max_dev': 'float64',
+    found.update({'settled': 'int64', 'Ts_mean': 'float64', 'Ts_max': 'float64',
+                  'OS_max': 'float64', 'fmax_median_dev': 'float64', 'fmax_max_dev': 'float64',
                   'error': 'object'})
     return found
 
@@ -126,7 +129,8 @@ def evaluate(ctx: Context, sample: int, values: dict) -> dict:
         has its reason in ``error`` and no results.
     """
     names = ctx.factor_names
-    row = {'sample': int(sample), **values, 'settled': 0, 'fmax_median_dev': math.nan,
+    row = {'sample': int(sample), **values, 'settled': 0, 'Ts_mean': math.nan,
+           'Ts_max': math.nan, 'OS_max': math.nan, 'fmax_median_dev': math.nan,
            'fmax_max_dev': math.nan, 'error': ''}
     row.update({f'C_{r}_{f}': math.nan for r in RESPONSES for f in names})
     row.update({f'holds_{c}': None for c in CONCLUSIONS})
@@ -156,6 +160,8 @@ def evaluate(ctx: Context, sample: int, values: dict) -> dict:
     for verdict in comparison['conclusions']:
         row[f'holds_{verdict["conclusion"]}'] = verdict['holds_on_rig']
     if len(settled):
+        row.update(Ts_mean=float(settled['Ts'].mean()), Ts_max=float(settled['Ts'].max()),
+                   OS_max=float(settled['OS'].max()))
         _, agreement = explain.fmax_rows(settled, ctx.paper_table, ctx.design.factors)
         row['fmax_median_dev'] = _finite(agreement.get('median_abs_relative_difference'))
         row['fmax_max_dev'] = _finite(agreement.get('max_abs_relative_difference'))

@@ -5,9 +5,9 @@ A spec is a YAML mapping; every number is in the SI unit of the parameter's ``Pa
     design: full_factorial        # a design kind or a CSV of runs (relative to the spec file)
     setpoint: 0.1                 # [m]
     duration: 8.0                 # [s] per trial
-    samples: 2000                 # random: rows; sobol: the base N (a power of 2)
+    samples: 2000                 # random: rows; sobol: the base N (a power of 2); grid: none
     seed: 2026
-    method: random                # or sobol (Saltelli's sample, Sobol indices)
+    method: random                # or sobol (Saltelli's sample, Sobol indices), or grid
     plant_params: base.yaml       # optional, the base plant (default: the rig default)
     fis: controller.fis           # optional, the controller's FIS (default: the rig's)
     parameters:
@@ -18,14 +18,16 @@ A spec is a YAML mapping; every number is in the SI unit of the parameter's ``Pa
 
 Every draw is a point u of the unit cube mapped through each parameter's inverse CDF: with
 ``random`` u comes from a generator seeded with (seed, sample index) alone, with ``sobol`` it is
-row index of SALib's Saltelli sample of that seed. A sample's values therefore never depend on
-the chunking or the number of workers.
+row index of SALib's Saltelli sample of that seed, with ``grid`` (every parameter a choice) it
+is the centre of the index-th combination's cell, the first parameter varying slowest. A
+sample's values therefore never depend on the chunking or the number of workers.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,7 +50,7 @@ SPECS = {**PARAMETER_SPECS, **GAIN_SPECS}
 DESIGN_PARAMETERS = ('load_mass', 'supply_pressure', 'bore')
 DISTRIBUTIONS = {'uniform': ('low', 'high'), 'log_uniform': ('low', 'high'),
                  'normal': ('mean', 'std'), 'choice': ('choices',)}
-METHODS = ('random', 'sobol')
+METHODS = ('random', 'sobol', 'grid')
 TOP_KEYS = ('design', 'setpoint', 'duration', 'samples', 'seed', 'method', 'plant_params',
             'fis', 'parameters')
 
@@ -102,7 +104,7 @@ class Spec:
     design: str
     setpoint: float
     duration: float
-    samples: int
+    samples: int  # random: rows; sobol: the base N; grid: the combinations
     seed: int
     method: str
     plant_params: str | None
@@ -147,9 +149,16 @@ class Spec:
         -------
         ndarray
             Shape (rows, k), k the uncertain parameters, each coordinate in [0, 1) [1]:
-            Saltelli's sample for ``sobol``, else one seeded generator per sample.
+            Saltelli's sample for ``sobol``, every combination of the choices for ``grid``,
+            else one seeded generator per sample.
         """
         k = len(self.parameters)
+        if self.method == 'grid':
+            return np.array([[(j + 0.5) / len(p.args) for j, p in zip(combination,
+                                                                      self.parameters,
+                                                                      strict=True)]
+                             for combination in itertools.product(
+                                 *(range(len(p.args)) for p in self.parameters))])
         if self.method == 'sobol':
             from SALib.sample import sobol  # late: only a Sobol study needs SALib's sampler
 
@@ -281,13 +290,12 @@ def parse(document, folder: Path) -> Spec:
     parameters = document.get('parameters')
     if not isinstance(parameters, dict) or not parameters:
         _fail('parameters', 'needs at least one uncertain parameter')
+    parameters = tuple(_uncertain(str(n), e) for n, e in parameters.items())
     method = document.get('method', 'random')
     if method not in METHODS:
         _fail('method', f'{method!r} is not one of {list(METHODS)}' + _suggest(str(method),
                                                                                 METHODS))
-    samples = _number('samples', document.get('samples'), 1, 1.0e8, integer=True)
-    if method == 'sobol' and samples & (samples - 1):
-        _fail('samples', f'{samples} is not a power of 2, as a Sobol sequence needs')
+    samples = _samples(document.get('samples'), method, parameters)
     design = str(document.get('design', 'full_factorial'))
     if design not in KINDS:
         design = _path('design', design, folder)
@@ -300,7 +308,24 @@ def parse(document, folder: Path) -> Spec:
                 method=method,
                 plant_params=_path('plant_params', document.get('plant_params'), folder),
                 fis=_path('fis', document.get('fis'), folder),
-                parameters=tuple(_uncertain(str(n), e) for n, e in parameters.items()))
+                parameters=parameters)
+
+
+def _samples(value, method: str, parameters) -> int:
+    if method != 'grid':
+        samples = _number('samples', value, 1, 1.0e8, integer=True)
+        if method == 'sobol' and samples & (samples - 1):
+            _fail('samples', f'{samples} is not a power of 2, as a Sobol sequence needs')
+        return samples
+    for parameter in parameters:
+        if parameter.distribution != 'choice':
+            _fail(f'parameters.{parameter.name}.distribution',
+                  f'{parameter.distribution!r}: a grid takes choices only')
+    combinations = math.prod(len(p.args) for p in parameters)
+    if value is not None:
+        _fail('samples', f'{value!r}: a grid runs every combination ({combinations}); '
+              'leave samples out')
+    return combinations
 
 
 def load(path) -> Spec:

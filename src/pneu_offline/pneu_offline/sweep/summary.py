@@ -1,6 +1,7 @@
 """What a sweep's dataset says: ``summary.json`` (the probability of each of the paper's
 conclusions with a 95 % interval, quantiles of every %C, and with a Sobol sample the indices of
-each unknown) and ``sweep.html`` (histograms and index bars)."""
+each unknown), ``summary.md`` (the same as tables, for the docs) and ``sweep.html`` (histograms
+and index bars)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,12 @@ from pneu_analysis.metrics import RESPONSES
 from pneu_offline.sweep.spec import Spec
 
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
+# Per-sample levels whose quantiles the summary gives, with their units.
+LEVELS = {'settled': 'trials', 'Ts_mean': 's', 'Ts_max': 's', 'OS_max': '%',
+          'fmax_median_dev': '1', 'fmax_max_dev': '1'}
+# The given-data estimator's class means carry an upward bias of about (classes - 1) / n: below
+# 100 values it is no longer small against the indices it should tell apart.
+MIN_GIVEN_DATA = 100
 # The factor each response's conclusion names (m for Ts, Ps for OS and ITAE, d for Fmax): its %C
 # decides the verdict, so the Sobol indices are computed on it.
 NAMED_FACTOR = {response: expected[0] for _, _, responses, expected in stats.PAPER_CONCLUSIONS
@@ -66,6 +73,15 @@ def quantiles(values: pd.Series) -> dict:
     return {'n': int(len(finite)), **found}
 
 
+def _dominant_outputs(table: pd.DataFrame, factor_names):
+    """(response, column, values) of each response's %C for its named factor, for the factors
+    of this design."""
+    for response in RESPONSES:
+        if NAMED_FACTOR[response] in factor_names:
+            column = f'C_{response}_{NAMED_FACTOR[response]}'
+            yield response, column, table[column].to_numpy(dtype=float)
+
+
 def sobol_indices(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     """First-order and total Sobol indices of each unknown on the named factor's %C of each
     response (``NAMED_FACTOR``), with 95 % confidence half widths.
@@ -83,19 +99,15 @@ def sobol_indices(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     -------
     dict
         {response: entry}: ``output`` (the column, ``C_<response>_<factor>`` [%]), ``S1``,
-        ``S1_conf``, ``ST``, ``ST_conf`` ({unknown: index [1]}) and ``decides`` (the unknown
-        of the largest total index). A response with a missing value in any sample has
-        ``output`` and ``why_none`` (the reason) instead: the Saltelli estimator needs every
-        row.
+        ``S1_conf``, ``ST``, ``ST_conf`` ({unknown: index [1]}), ``decides`` (the unknown
+        of the largest total index) and ``clear`` (``_lead``). A response with a missing value
+        in any sample has ``output`` and ``why_none`` (the reason) instead: the Saltelli
+        estimator needs every row.
     """
     from SALib.analyze import sobol  # late: only a Sobol study needs it
 
     found = {}
-    for response in RESPONSES:
-        column = f'C_{response}_{NAMED_FACTOR[response]}'
-        if NAMED_FACTOR[response] not in factor_names:
-            continue
-        values = table[column].to_numpy(dtype=float)
+    for response, column, values in _dominant_outputs(table, factor_names):
         missing = int((~np.isfinite(values)).sum())
         if missing:
             found[response] = {'output': column,
@@ -108,9 +120,62 @@ def sobol_indices(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
         entry = {'output': column}
         for key in ('S1', 'S1_conf', 'ST', 'ST_conf'):
             entry[key] = {n: float(v) for n, v in zip(names, result[key], strict=True)}
-        entry['decides'] = max(names, key=lambda n: entry['ST'][n])
+        entry.update(_lead(entry, 'ST'))
         found[response] = entry
     return found
+
+
+def first_order_indices(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
+    """First-order indices of each unknown on the named factor's %C of each response, estimated
+    from an independent (``random``) sample as it is: the share of the output's variance that
+    each unknown's classes explain (SALib's given-data estimator, ``delta.analyze`` with
+    ``method='sobol'``), with bootstrap 95 % half widths. Total indices need a Saltelli sample.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The dataset of a ``random`` sweep (``engine.read_dataset``).
+    spec : Spec
+        The sweep's spec (its draws are recomputed from the seed).
+    factor_names : sequence of str
+        The design's factors; a response whose named factor is not among them is left out.
+
+    Returns
+    -------
+    dict
+        {response: entry}: ``output`` (the column, ``C_<response>_<factor>`` [%]), ``n`` (the
+        samples with a value), ``S1`` and ``S1_conf`` ({unknown: index [1]}), ``decides``
+        (the unknown of the largest S1) and ``clear`` (``_lead``); with fewer than
+        ``MIN_GIVEN_DATA`` values, ``output``, ``n`` and ``why_none`` instead.
+    """
+    from SALib.analyze import delta  # late: only the summary of a random sample needs it
+
+    unit = spec.unit_draws()[table['sample'].to_numpy()]
+    names = [p.name for p in spec.parameters]
+    found = {}
+    for response, column, values in _dominant_outputs(table, factor_names):
+        keep = np.isfinite(values)
+        entry = {'output': column, 'n': int(keep.sum())}
+        if entry['n'] < MIN_GIVEN_DATA:
+            found[response] = {**entry, 'why_none': f'{entry["n"]} samples have {column}, '
+                                                    f'fewer than {MIN_GIVEN_DATA}'}
+            continue
+        result = delta.analyze(spec.salib_problem(), unit[keep], values[keep], method='sobol',
+                               seed=spec.seed)
+        for key in ('S1', 'S1_conf'):
+            entry[key] = {n: float(v) for n, v in zip(names, result[key], strict=True)}
+        entry.update(_lead(entry, 'S1'))
+        found[response] = entry
+    return found
+
+
+def _lead(entry: dict, index: str) -> dict:
+    """The unknown of the largest ``index`` and whether its 95 % interval is clear of every
+    other's (else the estimate does not tell it from the runner-up)."""
+    ranked = sorted(entry[index], key=lambda n: entry[index][n], reverse=True)
+    top, low = ranked[0], entry[index][ranked[0]] - entry[f'{index}_conf'][ranked[0]]
+    clear = all(entry[index][n] + entry[f'{index}_conf'][n] < low for n in ranked[1:])
+    return {'decides': top, 'clear': bool(clear)}
 
 
 def summarize(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
@@ -130,9 +195,10 @@ def summarize(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     dict
         ``samples``, ``invalid`` (count) and ``invalid_reasons`` ({reason: count});
         ``conclusions`` {number: {text, responses, ``probability``'s keys}}; ``contribution_pct``
-        {response: {factor: ``quantiles``}} [%]; ``settled`` and ``fmax_median_dev``,
-        ``fmax_max_dev`` [1] quantiles; ``sobol`` (``sobol_indices``, or None for a random
-        sample).
+        {response: {factor: ``quantiles``}} [%]; quantiles of ``settled``, ``Ts_mean``,
+        ``Ts_max`` [s], ``OS_max`` [%], ``fmax_median_dev`` and ``fmax_max_dev`` [1]; ``sobol``
+        (``sobol_indices``, or None without a Sobol sample); ``first_order``
+        (``first_order_indices`` of a ``random`` sample, else None).
     """
     invalid = table[table['error'] != '']
     conclusions = {}
@@ -147,11 +213,11 @@ def summarize(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
             'conclusions': conclusions,
             'contribution_pct': {r: {f: quantiles(table[f'C_{r}_{f}']) for f in factor_names}
                                  for r in RESPONSES},
-            'settled': quantiles(table['settled']),
-            'fmax_median_dev': quantiles(table['fmax_median_dev']),
-            'fmax_max_dev': quantiles(table['fmax_max_dev']),
+            **{column: quantiles(table[column]) for column in LEVELS},
             'sobol': sobol_indices(table, spec, factor_names) if spec.method == 'sobol'
-            else None}
+            else None,
+            'first_order': first_order_indices(table, spec, factor_names)
+            if spec.method == 'random' else None}
 
 
 def _histogram(table, response, factor_names, folder: Path) -> str:
@@ -177,25 +243,26 @@ def _histogram(table, response, factor_names, folder: Path) -> str:
 def _bars(entry, response, folder: Path) -> str:
     import matplotlib.pyplot as plt
 
-    names = list(entry['ST'])
+    names = list(entry['S1'])
     figure, axes = plt.subplots(figsize=(6, 3))
     positions = np.arange(len(names))
     axes.bar(positions - 0.2, [entry['S1'][n] for n in names], 0.4, label='first order',
              yerr=[entry['S1_conf'][n] for n in names])
-    axes.bar(positions + 0.2, [entry['ST'][n] for n in names], 0.4, label='total',
-             yerr=[entry['ST_conf'][n] for n in names])
+    if 'ST' in entry:  # a Saltelli sample's; a random sample has first-order indices only
+        axes.bar(positions + 0.2, [entry['ST'][n] for n in names], 0.4, label='total',
+                 yerr=[entry['ST_conf'][n] for n in names])
     axes.set_xticks(positions, names, rotation=20, fontsize=8)
     axes.set_ylabel(f'Sobol index on {entry["output"]}')
     axes.legend()
     figure.tight_layout()
-    name = f'sobol_{response}.png'
+    name = f'indices_{response}.png'
     figure.savefig(folder / name, dpi=90)
     plt.close(figure)
     return name
 
 
 def write(out, table: pd.DataFrame, spec: Spec, factor_names) -> dict:
-    """Write ``summary.json``, ``sweep.html`` and ``figures/`` into ``out``.
+    """Write ``summary.json``, ``summary.md``, ``sweep.html`` and ``figures/`` into ``out``.
 
     Parameters
     ----------
@@ -212,6 +279,7 @@ def write(out, table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     out = Path(out)
     result = summarize(table, spec, factor_names)
     (out / 'summary.json').write_text(json.dumps(json_safe(result), indent=1))
+    (out / 'summary.md').write_text(markdown(result, factor_names))
     (out / 'figures').mkdir(exist_ok=True)
     rows = [{'conclusion': f'({n}) {c["text"]}', 'tested': c['tested'],
              'P(holds)': c['probability'],
@@ -226,8 +294,8 @@ def write(out, table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     for response in RESPONSES:
         parts.append(f'<h2>{response}</h2><img src="figures/'
                      f'{_histogram(table, response, factor_names, out / "figures")}">')
-        entry = (result['sobol'] or {}).get(response, {})
-        if 'ST' in entry:
+        entry = (result['sobol'] or result['first_order'] or {}).get(response, {})
+        if 'S1' in entry:
             parts.append(f'<img src="figures/{_bars(entry, response, out / "figures")}">')
         elif 'why_none' in entry:
             parts.append(f'<p class="warning">No Sobol indices: {entry["why_none"]}</p>')
@@ -236,6 +304,79 @@ def write(out, table: pd.DataFrame, spec: Spec, factor_names) -> dict:
 
 
 def _decider(result, responses) -> str | None:
-    found = [f'{r}: {result["sobol"][r]["decides"]}' for r in responses
-             if result['sobol'] and 'decides' in result['sobol'].get(r, {})]
+    indices = result['sobol'] or result['first_order'] or {}
+    found = [f'{r}: {indices[r]["decides"]}' + ('' if indices[r]['clear'] else
+                                                 ' (not clear of the others)')
+             for r in responses if 'decides' in indices.get(r, {})]
     return ', '.join(found) if found else None
+
+
+def _interval(entry) -> str:
+    low, high = entry['interval_95']
+    return f'{entry["probability"]:.3f} ({low:.3f}-{high:.3f})'
+
+
+def markdown(result: dict, factor_names) -> str:
+    """``summary.json``'s content as a markdown page (what docs/sweep-report/ shows).
+
+    Parameters
+    ----------
+    result : dict
+        The summary (``summarize``).
+    factor_names : sequence of str
+        The design's factors.
+
+    Returns
+    -------
+    str
+        The page: the probability of each conclusion with its 95 % interval [1] and the unknown
+        that decides it, the median and 5-95 % range of every %C [%] and level (units as
+        ``LEVELS``), and with a Sobol sample the indices [1] with their 95 % half widths.
+    """
+    lines = [f'# Sweep: {result["samples"]} samples ({result["method"]}, seed {result["seed"]})',
+             '', 'Written by `ros2 run pneu_offline sweep` from this folder\'s dataset '
+             '(`summary.json` holds the same numbers; `sweep.html` the figures).', '',
+             f'Unknowns: {", ".join(f"`{p}`" for p in result["parameters"])}. Samples whose '
+             f'draws make an invalid plant: {result["invalid"]}.', '',
+             '| conclusion | tested | holds | P(holds) (95 % interval) | decided by |',
+             '| --- | --- | --- | --- | --- |']
+    for number, entry in result['conclusions'].items():
+        shown = 'not tested' if entry['probability'] is None else _interval(entry)
+        lines.append(f'| ({number}) {entry["text"]} | {entry["tested"]} | {entry["holds"]} | '
+                     f'{shown} | {_decider(result, entry["responses"]) or "-"} |')
+    lines += ['', '%C of each factor (main-effects ANOVA of the settled trials), median '
+              '[5 %-95 %]:', '', '| response | ' + ' | '.join(factor_names) + ' |',
+              '| --- |' + ' --- |' * len(factor_names)]
+    for response, by_factor in result['contribution_pct'].items():
+        lines.append(f'| {response} | ' + ' | '.join(_spread(by_factor[f])
+                                                    for f in factor_names) + ' |')
+    lines += ['', '| per sample | median [5 %-95 %] |', '| --- | --- |']
+    lines += [f'| {column} [{unit}] | {_spread(result[column])} |'
+              for column, unit in LEVELS.items()]
+    for response, entry in (result['sobol'] or result['first_order'] or {}).items():
+        lines += ['', _index_heading(entry, response), '']
+        if 'why_none' in entry:
+            lines.append(f'none: {entry["why_none"]}')
+            continue
+        total = 'ST' in entry
+        lines += ['| unknown | first order S1 |' + (' total ST |' if total else ''),
+                  '| --- | --- |' + (' --- |' if total else '')]
+        lines += [f'| {name}{" (decides)" if name == entry["decides"] else ""} | '
+                  f'{entry["S1"][name]:.3f} +- {entry["S1_conf"][name]:.3f} |'
+                  + (f' {entry["ST"][name]:.3f} +- {entry["ST_conf"][name]:.3f} |' if total
+                     else '') for name in entry['S1']]
+    return '\n'.join(lines) + '\n'
+
+
+def _index_heading(entry, response) -> str:
+    if 'n' in entry:
+        return (f'First-order indices on `{entry["output"]}` ({response}), given-data estimate '
+                f'from {entry["n"]} independent samples (95 % bootstrap half widths; total '
+                'indices need a Saltelli sample):')
+    return f'Sobol indices on `{entry["output"]}` ({response}), 95 % half widths:'
+
+
+def _spread(entry) -> str:
+    if not entry['n']:
+        return '-'
+    return f'{entry["0.5"]:.3g} [{entry["0.05"]:.3g}-{entry["0.95"]:.3g}]'

@@ -1,0 +1,150 @@
+"""Throughput of the uncertainty sweep (``pneu_offline.sweep``) on Dask against a plain loop.
+
+    python bench/bench_sweep.py [--samples N] [--chunk-size K]
+
+The first N samples of issue 19's study (src/pneu_offline/config/sweep_issue19.yaml: the whole
+27-trial design per sample, 8 s per trial) are run three ways on this machine:
+
+1. a plain loop in this process: ``evaluate.evaluate`` on each sample, no engine, no Dask,
+   nothing written (timed before and after the Dask runs; their mean is the reference, so a
+   change of the machine's load during the run weighs on both sides alike);
+2. ``engine.run`` on a ``LocalCluster`` of 1 worker, then of 2 workers (single-threaded
+   processes, as the sweep starts them): chunks as tasks, Parquet parts written by the client.
+
+The cluster is started and its workers' kernels loaded (a 2-sample sweep) before the clock
+starts: a sweep pays that once (a few seconds), not per sample. The overhead is the 1-worker
+sweep's time over the plain loop's, minus 1 (target <= 10 %); it includes what the engine pays
+once per run (connecting, sending the shared inputs, writing and reading the Parquet parts), so
+it shrinks with the samples. The extrapolation to N cores
+multiplies the 2-worker rate per core by N: a linear model, not a measurement.
+``measure`` returns the figures, ``lines`` renders them (bench/run_all.py writes them into
+docs/benchmarks.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from pneu_offline.sweep import engine, evaluate, spec
+
+SPEC = (Path(__file__).resolve().parent.parent / 'src' / 'pneu_offline' / 'config'
+        / 'sweep_issue19.yaml')
+CORES = (16, 64, 256)  # the extrapolation's clusters
+DESIGNS = (10_000, 100_000)  # the issue's random study and Sobol study sizes
+
+
+def _plain_loop(ctx) -> float:
+    """Seconds for every sample of ``ctx.spec`` evaluated one after the other here."""
+    unit = ctx.spec.unit_draws()
+    start = time.perf_counter()
+    for sample, row in enumerate(unit):
+        evaluate.evaluate(ctx, sample, ctx.spec.values(row))
+    return time.perf_counter() - start
+
+
+def _on_cluster(ctx, warm, workers: int, chunk_size: int) -> float:
+    """Seconds of ``engine.run`` for ``ctx.spec`` on a warmed ``LocalCluster`` of ``workers``."""
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+            tempfile.TemporaryDirectory() as folder, open(os.devnull, 'w') as quiet:
+        engine.run(warm, Path(folder) / 'warm', scheduler=cluster.scheduler_address,
+                   stream=quiet)
+        start = time.perf_counter()
+        engine.run(ctx, Path(folder) / 'sweep', scheduler=cluster.scheduler_address,
+                   chunk_size=chunk_size, stream=quiet)
+        return time.perf_counter() - start
+
+
+def measure(samples: int = 32, chunk_size: int = 4) -> dict:
+    """Samples per second of a plain loop and of the sweep on 1 and 2 Dask workers.
+
+    Parameters
+    ----------
+    samples : int
+        Samples of each run (the same first ``samples`` of issue 19's spec every time).
+    chunk_size : int
+        Samples per Dask task (small enough that 2 workers get equal shares of ``samples``).
+
+    Returns
+    -------
+    dict
+        ``samples``, ``chunk_size``, ``load`` (load averages, 1/5/15 min, at the start),
+        ``plain`` (samples/s of the plain loop, the mean of its two runs), ``workers`` {1: ..,
+        2: ..} (samples/s), ``overhead_pct`` and ``overhead_2_pct`` [%] (1 and 2 workers
+        against the plain loop, whose compiled closed loop runs on every core too),
+        ``efficiency`` (2-worker rate over twice the 1-worker rate [1]) and ``extrapolated``
+        {cores: {designs: hours [h]}} at the 2-worker rate per core (a linear model).
+    """
+    load = ' '.join(f'{value:.2f}' for value in os.getloadavg())
+    base = spec.load(SPEC)
+    ctx = evaluate.context(dataclasses.replace(base, samples=samples))
+    warm = evaluate.context(dataclasses.replace(base, samples=2))
+    evaluate.evaluate(ctx, 0, ctx.spec.values(ctx.spec.unit_draws()[0]))  # kernels loaded
+    before = _plain_loop(ctx)
+    seconds = {workers: _on_cluster(ctx, warm, workers, chunk_size) for workers in (1, 2)}
+    plain = (before + _plain_loop(ctx)) / 2.0
+    rates = {workers: samples / value for workers, value in seconds.items()}
+    per_core = rates[2] / 2.0
+    return {'samples': samples, 'chunk_size': chunk_size, 'load': load,
+            'plain': samples / plain, 'workers': rates,
+            'overhead_pct': 100.0 * (seconds[1] / plain - 1.0),
+            'overhead_2_pct': 100.0 * (seconds[2] / plain - 1.0),
+            'efficiency': rates[2] / (2.0 * rates[1]),
+            'extrapolated': {cores: {designs: designs / (per_core * cores) / 3600.0
+                                     for designs in DESIGNS} for cores in CORES}}
+
+
+def lines(figures: dict) -> list[str]:
+    """The figures of ``measure`` as markdown lines.
+
+    Parameters
+    ----------
+    figures : dict
+        ``measure``'s result.
+
+    Returns
+    -------
+    list of str
+        A table of the rates and the overhead, then the extrapolation, stated as one.
+    """
+    rates = figures['workers']
+    found = [f'{figures["samples"]} samples of issue 19\'s study (each the 27-trial design, 8 s '
+             f'per trial; {figures["chunk_size"]} samples per task), load at the start '
+             f'{figures["load"]}:', '',
+             '| run | samples/s |', '| --- | --- |',
+             f'| plain loop, one process (no Dask) | {figures["plain"]:.2f} |',
+             f'| sweep, LocalCluster of 1 worker | {rates[1]:.2f} |',
+             f'| sweep, LocalCluster of 2 workers | {rates[2]:.2f} |', '',
+             f'Overhead of the sweep on 1 worker against the plain loop, with the engine\'s '
+             f'once-per-run costs: {figures["overhead_pct"]:+.1f} % (target <= 10 %); on 2 '
+             f'workers: {figures["overhead_2_pct"]:+.1f} % (the plain loop\'s compiled closed '
+             f'loop runs its trials on every core too). 2 workers: {figures["efficiency"]:.2f} '
+             'of twice the 1-worker rate.', '',
+             f'Extrapolation, not a measurement: at this machine\'s 2-worker rate per core '
+             f'({rates[2] / 2.0:.2f} samples/s) and linear scaling,']
+    for cores, hours in figures['extrapolated'].items():
+        found.append(f'- {cores} cores: ' + ', '.join(
+            f'{designs:,} designs in {value * 60.0:.0f} min' for designs, value in hours.items()))
+    return found
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--samples', type=int, default=32, help='samples per run')
+    parser.add_argument('--chunk-size', type=int, default=4, help='samples per Dask task')
+    options = parser.parse_args(argv)
+    print('\n'.join(lines(measure(options.samples, options.chunk_size))))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

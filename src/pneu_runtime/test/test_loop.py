@@ -1,0 +1,194 @@
+"""StreamLoop: the streams' own wait set per pass, the rest polled within POLL_INTERVAL, batches.
+
+In-process nodes on a ROS domain of the test's own (200-232, as the other packages' graph tests).
+"""
+
+import random
+import time
+import types
+
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from pneu_runtime import loop as loop_module
+from pneu_runtime.loop import StreamLoop
+
+pytestmark = pytest.mark.graph
+DISCOVERY = 10.0  # [s] longest wait for the endpoints to match
+# [s] slack on top of POLL_INTERVAL for a loaded machine (2 cores shared with other test runs)
+SLACK = 0.2
+# The 1 kHz streams' QoS (a deep best-effort reader of a reliable writer), without the contract:
+# the runtime is below it.
+READER_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+WRITER_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _state(stamp: int) -> bytes:
+    """A serialized JointState with ``stamp`` [ns] (the bytes a raw stream carries)."""
+    message = JointState(name=['piston'], position=[0.1], velocity=[0.0], effort=[1.0])
+    message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+    return serialize_message(message)
+
+
+@pytest.fixture()
+def rig():
+    """(node with a stream, a service and parameter services; publisher; client; their
+    executor) in a context of their own."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=random.Random().randrange(200, 233))
+    node = rclpy.create_node('loop_node', context=context)
+    peer = rclpy.create_node('loop_peer', context=context, start_parameter_services=False)
+    rig = types.SimpleNamespace(node=node, peer=peer, received=[])
+    rig.subscription = node.create_subscription(
+        JointState, 'loop_stream', lambda data, info: rig.received.append((data, info)),
+        READER_QOS, raw=True)
+    node.create_service(Trigger, 'loop_service', _answer)
+    rig.publisher = peer.create_publisher(JointState, 'loop_stream', WRITER_QOS)
+    rig.client = peer.create_client(Trigger, 'loop_service')
+    rig.executor = SingleThreadedExecutor(context=context)
+    rig.executor.add_node(peer)
+    try:
+        yield rig
+    finally:
+        rig.executor.shutdown(timeout_sec=0.0)
+        peer.destroy_node()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def _answer(request, response):
+    response.success = True
+    return response
+
+
+def _discovered(rig, loop):
+    deadline = time.monotonic() + DISCOVERY
+    while time.monotonic() < deadline and not (
+            rig.publisher.get_subscription_count() and rig.client.service_is_ready()):
+        loop.spin_once(0.01)
+        rig.executor.spin_once(timeout_sec=0.0)
+    assert rig.publisher.get_subscription_count() and rig.client.service_is_ready()
+
+
+def _call(rig, loop, timeout: float) -> float:
+    """Call the node's service, spinning ``loop`` with ``timeout`` [s] a pass; the wall time
+    [s] to the reply."""
+    start = time.monotonic()
+    future = rig.client.call_async(Trigger.Request())
+    while not future.done() and time.monotonic() - start < DISCOVERY:
+        rig.executor.spin_once(timeout_sec=0.0)
+        loop.spin_once(timeout)
+        rig.executor.spin_once(timeout_sec=0.0)
+    assert future.done() and future.result().success
+    return time.monotonic() - start
+
+
+class _CountingImplementation:
+    """rclpy_implementation whose wait sets count their add_* calls by kind."""
+
+    def __init__(self, implementation, counts):
+        self.implementation, self.counts = implementation, counts
+
+    def WaitSet(self, *args):  # noqa: N802 (the name rclpy's implementation uses)
+        wait_set = self.implementation.WaitSet(*args)
+        counts = self.counts
+
+        class Counted:
+            def __getattr__(self, name):
+                attribute = getattr(wait_set, name)
+                if name.startswith('add_'):
+                    def add(handle):
+                        counts[name] = counts.get(name, 0) + 1
+                        return attribute(handle)
+                    return add
+                return attribute
+
+        return Counted()
+
+
+def test_a_pass_adds_the_streams_alone(rig, monkeypatch):
+    """Between two polls a pass re-adds only the stream subscriptions, not the node's services
+    (six parameter services and one of its own)."""
+    loop = StreamLoop(rig.node, [rig.subscription])
+    _discovered(rig, loop)
+    loop.close()
+    counts = {}
+    monkeypatch.setattr(loop_module, 'rclpy_implementation', _CountingImplementation(
+        loop_module.rclpy_implementation, counts))
+    loop = StreamLoop(rig.node, [rig.subscription])
+    loop.POLL_INTERVAL = 60.0  # one poll (the first pass), then none in this test
+    passes = 50
+    for _ in range(passes):
+        loop.spin_once(0.0)
+    services = len(list(rig.node.services))
+    assert counts['add_service'] == services  # the first pass's poll alone
+    assert counts['add_subscription'] == passes + 1  # each pass's stream, and the poll's
+    loop.close()
+
+
+@pytest.mark.parametrize('form', ['per message', 'batch'])
+def test_stream_messages_reach_their_callback(rig, form):
+    """Every message published is handed over once, with its receive timestamp [ns]: one call
+    a message, or (batch) lists of (message, info) pairs."""
+    loop = StreamLoop(rig.node)
+    batches = []
+    loop.add_stream(rig.subscription, batches.append if form == 'batch' else None)
+    _discovered(rig, loop)
+    sent = [_state(stamp) for stamp in range(1, 21)]
+    for data in sent:
+        rig.publisher.publish(data)
+    deadline = time.monotonic() + DISCOVERY
+    taken = rig.received if form == 'per message' else []
+    while len(taken) < len(sent) and time.monotonic() < deadline:
+        loop.spin_once(0.01)
+        if form == 'batch':
+            taken = [item for batch in batches for item in batch]
+    assert [data for data, _ in taken] == sent
+    assert all(info['received_timestamp'] > 0 for _, info in taken)
+    if form == 'batch':
+        assert not rig.received and len(batches) < len(sent)
+    loop.close()
+
+
+def test_a_silent_stream_holds_a_pass_no_longer_than_the_poll_interval(rig):
+    """With streams the wait is cut at the next poll: a long timeout does not hold the
+    services off."""
+    loop = StreamLoop(rig.node, [rig.subscription])
+    _discovered(rig, loop)
+    start = time.monotonic()
+    loop.spin_once(2.0)
+    loop.spin_once(2.0)
+    assert time.monotonic() - start < 2 * loop.POLL_INTERVAL + SLACK
+    assert _call(rig, loop, 2.0) < 2 * loop.POLL_INTERVAL + SLACK
+    loop.close()
+
+
+def test_without_streams_a_request_wakes_the_wait(rig):
+    """A node without streams waits on everything: a request ends a long wait at once."""
+    loop = StreamLoop(rig.node)
+    _discovered(rig, loop)
+    assert _call(rig, loop, 5.0) < SLACK + 0.5
+    loop.close()
+
+
+def test_batch_mode_drains_a_periods_messages_in_one_call(rig):
+    """With batch_period no message wakes the loop: it sleeps to the poll and takes all that
+    came, in one call of the batch callback."""
+    loop = StreamLoop(rig.node)
+    batches = []
+    loop.add_stream(rig.subscription, batches.append)
+    _discovered(rig, loop)
+    loop.batch_period = 0.05
+    for stamp in range(1, 11):
+        rig.publisher.publish(_state(stamp))
+    time.sleep(0.1)  # all have come: a loop woken per message would have taken them one by one
+    deadline = time.monotonic() + DISCOVERY
+    while not batches and time.monotonic() < deadline:
+        loop.spin_once(1.0)
+    assert [len(batch) for batch in batches] == [10]
+    loop.close()

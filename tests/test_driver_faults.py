@@ -1,0 +1,148 @@
+"""The faults a lab makes with a physical driver (issue #17), injected into the driver double:
+each gives its one clear message and a documented exit status, and nothing drives blind.
+
+* ``check_driver`` against a 0-5 V driver with a 0-10 V range: declared, it refuses to drive
+  naming both ranges; undeclared, its centre pulse moves the piston and it stops, "the valve is
+  not centred at 5.0 V". Positions in mm (beyond the stroke, or scattering at rest) and gauge
+  pressures fail its ``units`` check before it drives.
+* The experiment on a physical rig (2-trial designs, 2 s trials): a driver clock stepping back
+  10 s ends the trial at once, positions in mm and gauge pressures fail the trials with the
+  plausibility line; exit 4 (failed trials), the run goes on to the next trial.
+"""
+
+import os
+import random
+import re
+import signal
+import subprocess
+from contextlib import contextmanager
+
+import pandas as pd
+import pytest
+from graph_tools import LOOSE_LOOP_LIMITS, wait_for_log, without_package
+
+from pneu_runtime.status import ExitStatus
+
+pytestmark = pytest.mark.graph
+DOUBLE = ['ros2', 'run', 'pneu_contract', 'driver_double']
+TEN_VOLTS = ['-p', 'valve_min_voltage:=0.0', '-p', 'valve_centre_voltage:=5.0',
+             '-p', 'valve_max_voltage:=10.0']
+DURATION = 2.0  # [s] per trial
+
+
+def domain_env(request, env=None) -> dict:
+    """A ROS domain of the test's own (200-229), so no two node tests hear each other."""
+    domain = 200 + random.Random(f'{os.getpid()}:{request.node.nodeid}').randrange(30)
+    return dict(os.environ if env is None else env, ROS_DOMAIN_ID=str(domain))
+
+
+@contextmanager
+def nodes(commands, env, log_path, ready):
+    """Start ``commands`` (each in its own process group, output to ``log_path``), wait for
+    the ``ready`` lines, stop them with SIGINT at the end (SIGKILL if they hang)."""
+    log = open(log_path, 'wb')  # noqa: SIM115 (closed below, after the processes)
+    processes = [subprocess.Popen(c, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                  start_new_session=True) for c in commands]
+    try:
+        wait_for_log(log_path, ready, timeout=120.0)
+        yield
+    finally:
+        for process in processes:
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGINT)
+        for process in processes:
+            try:
+                process.wait(10.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait()
+        log.close()
+
+
+def failed_rows(stdout: str) -> dict:
+    """check_driver's FAIL rows: name -> detail."""
+    rows = [re.match(r'(.*?)\s{2,}FAIL\s{2,}(.*)', line) for line in stdout.splitlines()]
+    return {row.group(1): row.group(2) for row in rows if row}
+
+
+# -- check_driver ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('double_options, checker_args, failed, message', [
+    pytest.param(['--declare-valve-range'], TEN_VOLTS, 'valve range',
+                 'the driver declares 0/2.5/5 V, the checker has 0/5/10 V', id='declared-range'),
+    pytest.param([], TEN_VOLTS, 'valve centre', 'the valve is not centred at 5.0 V',
+                 id='undeclared-range'),
+    pytest.param(['--position-scale', '1000', '--start-position', '0.05'], [], 'units',
+                 'm is beyond the 0.2 m stroke: is the position in mm?', id='mm'),
+    pytest.param(['--position-scale', '1000'], [], 'units', 'from one sample to the next (at '
+                 'most 1 mm): is the position in mm?', id='mm-at-rest'),
+    pytest.param(['--gauge-pressures'], [], 'units',
+                 'chamber 1 reads 0 kPa absolute, below atmospheric (101 kPa): are the pressures '
+                 'gauge', id='gauge'),
+])
+def test_check_driver_names_the_fault_and_drives_nothing_blind(request, tmp_path, double_options,
+                                                              checker_args, failed, message):
+    env = domain_env(request)
+    with nodes([DOUBLE + double_options], env, tmp_path / 'double.log', ['driver double up']):
+        checker = subprocess.run(['ros2', 'run', 'pneu_contract', 'check_driver', '--ros-args',
+                                  *checker_args], capture_output=True, text=True, env=env,
+                                 cwd=tmp_path, timeout=120)
+    report = checker.stdout + checker.stderr
+    assert checker.returncode == ExitStatus.CHECKS_FAILED, report
+    rows = failed_rows(checker.stdout)
+    assert list(rows) == [failed], report  # the one cause; nothing driven after it
+    assert message in rows[failed], report
+    assert 'probe_opening' not in report and 'response' not in checker.stdout
+    assert 'Traceback' not in report
+
+
+# -- the experiment on a physical rig --------------------------------------------------------------
+
+def run_experiment(request, tmp_path, double_options):
+    """The double (with ``double_options``) and the controller, neither able to import
+    pneu_plant, and a 2-trial physical-rig experiment; (exit status, output, trials.csv)."""
+    env = domain_env(request, without_package('pneu_plant'))
+    design = tmp_path / 'design.csv'
+    pd.DataFrame({'trial': [1, 2], 'm': [5.0, 5.0], 'Ps': [0.4, 0.6],
+                  'd': [0.025, 0.025]}).to_csv(design, index=False)
+    results = tmp_path / 'results'
+    controller = ['ros2', 'run', 'pneu_fuzzy_controller', 'controller']
+    with nodes([DOUBLE + double_options, controller], env, tmp_path / 'nodes.log',
+               ['driver double up', 'controller up']):
+        run = subprocess.run(
+            ['ros2', 'run', 'pneu_experiment', 'experiment', '--ros-args', '-p', 'rig:=physical',
+             '-p', 'operator_prompt:=false', '-p', f'design:={design}', '-p', 'analyze:=false',
+             '-p', f'duration:={DURATION}', '-p', f'results_dir:={results}',
+             # (a loaded machine stalled the double 0.83 s once: no stall is tested here)
+             '-p', 'stall_timeout:=2.0', *LOOSE_LOOP_LIMITS],
+            capture_output=True, text=True, timeout=180, env=env)
+    output = run.stdout + run.stderr
+    assert 'Traceback' not in output, output
+    return run.returncode, output, pd.read_csv(results / 'trials.csv')
+
+
+@pytest.mark.parametrize('double_options, first, second', [
+    pytest.param(['--clock-step', '-10', '1.0'],
+                 r'failed: driver clock stepped back 10\.000 s at t = 1\.\d{3} s', 'next',
+                 id='clock-step-back'),
+    pytest.param(['--position-scale', '1000', '--position-noise', '0'],
+                 r'failed: x = .* m is beyond the 0\.2 m stroke: is the position in mm',
+                 'same', id='mm'),
+    pytest.param(['--gauge-pressures'],
+                 r'failed: chamber 1 reads \d+ kPa absolute, below atmospheric \(101 kPa\): are '
+                 'the pressures gauge', 'same', id='gauge'),
+])
+def test_a_faulty_driver_fails_the_trial_with_its_reason(request, tmp_path, double_options,
+                                                         first, second):
+    status, output, table = run_experiment(request, tmp_path, double_options)
+    assert status == ExitStatus.FAILED_TRIALS, output
+    statuses = list(table['status'])
+    assert len(statuses) == 2, table
+    assert re.match(first, statuses[0]), statuses
+    if second == 'same':
+        assert re.match(first, statuses[1]), statuses
+        # No metrics of readings in the wrong units.
+        assert 'Ts' not in table or table['Ts'].isna().all(), table
+    else:  # the run went on: the next trial ran and has its metrics (its loop may be slow)
+        assert statuses[1] == 'ok' or statuses[1].startswith('failed: loop'), statuses
+        assert table['Ts'].notna().iloc[1], table
