@@ -43,6 +43,9 @@ ACK_PERIOD = 0.02  # [s]
 # plausibility checks), so per message it would cost more than the tick; RECORDER_DEPTH holds
 # 10 s of each stream, and the stall checks work in tenths of seconds.
 BATCH_PERIOD = 0.01  # [s]
+# A state stamp that runs ahead of its receipt by more than this is a driver clock stepped
+# forward (a driver that stalled, or ticks it skipped, advance stamps and receipts alike).
+CLOCK_JUMP_NS = 500_000_000
 
 
 class Contiguous:
@@ -79,6 +82,7 @@ class Recorder:
         self.offered = {}  # topic -> offered QoS profiles seen when the recording started
         self.record = None
         self.latest_state = None  # (stamp_ns, CDR bytes) of the newest state
+        self._latest_receive_ns = None  # [ns] when it was received (None: not in this window)
         self.last_state_wall = self.last_new_state_wall = None  # [s] monotonic
         self.latest_answered_ns = -1  # the newest state stamp a command answered
         self.stamp_step = None  # (at stamp [ns], step [ns]): the driver's clock went back
@@ -121,7 +125,7 @@ class Recorder:
         oldest first; note what the stall checks need (once a pass)."""
         stamps = [recording.cdr_header_stamp(data) for data, _ in received]
         if topic == STATE:
-            self._note_states(stamps, received[-1][0])
+            self._note_states(stamps, received)
         elif topic == COMMAND:
             self.latest_answered_ns = max(self.latest_answered_ns, *stamps)
         if self.record is not None:
@@ -130,19 +134,25 @@ class Recorder:
         if self._ack_publisher is not None:
             self._acknowledge(topic, stamps)
 
-    def _note_states(self, stamps: list, newest: bytes) -> None:
-        """The stall checks' view of the states of one pass (stamps [ns], the newest's bytes):
-        when one came, when a new one came, a stamp that went back."""
+    def _note_states(self, stamps: list, received: list) -> None:
+        """The stall checks' view of the states of one pass (their stamps [ns]; (bytes, receive
+        time [ns]) pairs): when one came, when a new one came, a driver clock that stepped
+        (``stamp_step``: (stamp before it [ns], the step beyond one period [ns], negative
+        back))."""
         now = time.monotonic()
         self.last_state_wall = now
         previous = self.latest_state[0] if self.latest_state else None
-        for stamp_ns in stamps:
+        received_before = self._latest_receive_ns
+        for stamp_ns, (_, receive_ns) in zip(stamps, received, strict=True):
             if previous is None or stamp_ns != previous:
                 self.last_new_state_wall = now
-            if previous is not None and stamp_ns < previous and self.stamp_step is None:
-                self.stamp_step = (previous, stamp_ns - previous)
-            previous = stamp_ns
-        self.latest_state = (stamps[-1], newest)
+            if previous is not None and self.stamp_step is None:
+                ahead = (0 if received_before is None  # (a new window: no pace to compare)
+                         else (stamp_ns - previous) - (receive_ns - received_before))
+                if stamp_ns < previous or ahead > CLOCK_JUMP_NS:
+                    self.stamp_step = (previous, stamp_ns - previous - PERIOD_NS)
+            previous, received_before = stamp_ns, receive_ns
+        self.latest_state, self._latest_receive_ns = (stamps[-1], received[-1][0]), received[-1][1]
 
     def _acknowledge(self, topic: str, stamps: list) -> None:
         """Lockstep: publish the newest stamp [ns] up to which every stream is held (outside
@@ -174,6 +184,7 @@ class Recorder:
         streams whose ticks the acknowledgements wait for (lockstep)."""
         self.record = TrialRecord(start_ns, start_ns + int(round(duration * 1e9)))
         self.stamp_step = None
+        self._latest_receive_ns = None
         if self._ack_publisher is not None:
             self._grid = {topic: Contiguous(start_ns) for topic in grid_topics}
         if self.latest_state is not None:  # the current state counts as this trial's first

@@ -231,13 +231,9 @@ class Sequencer:
                    if node.rig.clock_mode != 'lockstep' else float('inf'))
         while recorder.latest_state is None or recorder.latest_state[0] < last_ns:
             node.peers.spin_once(0.05)
+            check_clock(recorder, record)  # first: a stepped clock makes every peer look late
             node.check_peers_alive(record)
             now = time.monotonic()
-            if recorder.stamp_step is not None:
-                at, step = recorder.stamp_step  # (step: from one state to the next)
-                raise PeerLostError('driver', f'driver clock stepped back '
-                                              f'{(PERIOD_NS - step) * 1e-9:.3f} s '
-                                              f'at t = {(at - record.start_ns) * 1e-9:.3f} s')
             if now > give_up:
                 raise PeerLostError('driver', f'the window of {self.settings["duration"]:g} s '
                                               f'took more than {now - started:.1f} s of wall '
@@ -254,6 +250,7 @@ class Sequencer:
                     if recorder.latest_state else 0.0
                 print(f'\r{trial.label}: {done:.1f} of {self.settings["duration"]:g} s ',
                       end='', file=sys.stderr, flush=True)
+        check_clock(recorder, record)  # a step forward ends the window at once
         node.rig.tail(record, last_ns)
 
     def check_commanders(self) -> None:
@@ -354,6 +351,15 @@ class Sequencer:
         analysed = self.analyse(['--confirmation', str(path)])
         return analysed or (ExitStatus.FAILED_TRIALS if row['status'].startswith('failed')
                             else ExitStatus.OK)
+
+
+def check_clock(recorder, record) -> None:
+    """PeerLostError when the driver's clock stepped in the window (``Recorder.stamp_step``)."""
+    if recorder.stamp_step is not None:
+        at, step = recorder.stamp_step  # (step beyond one period, negative: back)
+        raise PeerLostError('driver', f'driver clock stepped {"back" if step < 0 else "forward"} '
+                                      f'{abs(step) * 1e-9:.3f} s '
+                                      f'at t = {(at - record.start_ns) * 1e-9:.3f} s')
 
 
 def check_latest_readings(latest_state, record, units: plausibility.Limits) -> None:

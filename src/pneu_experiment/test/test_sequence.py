@@ -1,15 +1,18 @@
 """The experiment's sequencing, in-process: an incomplete record runs again then fails, the
 experiment's own pause is no peer's fault, the confirmation trial, the operator's prompts."""
 
+import errno
 import json
 from types import SimpleNamespace
 
+import pandas as pd
 import pytest
 import rclpy
 
 from pneu_experiment.node import ExperimentNode
 from pneu_experiment.peers import OwnStallError
 from pneu_experiment.sequence import RECORDING_RETRIES, RecordingGapError, Sequencer, outcome
+from pneu_runtime.status import ExitStatus
 
 pytestmark = pytest.mark.graph
 
@@ -157,3 +160,58 @@ def test_a_second_commander_fails_the_trial_naming_both(node, monkeypatch):
         sequencer(node).check_commanders()
     monkeypatch.setattr(node.peers, 'publishers', lambda topic: ['/controller'])
     sequencer(node).check_commanders()  # the controller alone: nothing to say
+
+
+def _full(*args, **kwargs):
+    raise OSError(errno.ENOSPC, 'No space left on device')
+
+
+def test_a_full_disk_while_writing_a_record_is_one_line_and_exit_6(node, tmp_path, capfd):
+    """Trial 2's MCAP does not fit: the run stops with RESULTS_UNWRITABLE and one line, trial
+    1's row is kept, and no traceback is shown."""
+    from pneu_analysis.trials import TrialsWriter
+    from pneu_experiment.sequence import ResultsUnwritableError
+
+    writer = TrialsWriter(tmp_path / 'trials.csv', [f.name for f in node.design.factors])
+    runner = Sequencer(node, writer)
+
+    def run_trial(trial):
+        if trial.number == 2:
+            node.recorder.write_mcap = _full
+            runner.write_record(trial, SimpleNamespace(start_ns=0), {'status': 'ok'})
+        return trial.row(status='ok')
+
+    runner.run_trial = run_trial
+    node.valve = SimpleNamespace(minimum=0.0, centre=2.5, maximum=5.0)
+    assert runner.run_trials(node.design, None) == ExitStatus.RESULTS_UNWRITABLE == 6
+    writer.close()
+    err = capfd.readouterr().err
+    assert 'results folder full: writing ' in err and 'trial_02.mcap failed (No space left on ' \
+        'device). Completed trials are in ' in err and 'free space and run again' in err
+    assert 'Traceback' not in err
+    assert list(pd.read_csv(tmp_path / 'trials.csv')['trial']) == [1]
+    runner.writer = SimpleNamespace(append=_full, path=tmp_path / 'trials.csv')
+    with pytest.raises(ResultsUnwritableError, match='results folder full: writing .*trials.csv'):
+        runner.append({'trial': 3})  # the table itself on a full disk
+
+
+@pytest.mark.parametrize('previous, free, refused', [(0, 1e3, False), (1e6, 3e6, False),
+                                                     (1e6, 1.5e6, True)],
+                         ids=['first trial', 'room for two', 'less than two'])
+def test_space_for_twice_the_previous_trial_is_checked_before_each(node, tmp_path, monkeypatch,
+                                                                     previous, free, refused):
+    import shutil
+
+    from pneu_experiment.sequence import ResultsUnwritableError
+
+    folder = tmp_path / 'mcap'
+    folder.mkdir()
+    if previous:
+        (folder / 'trial_01.mcap').write_bytes(b'\0' * int(previous))
+    monkeypatch.setattr(shutil, 'disk_usage', lambda path: SimpleNamespace(free=free))
+    if refused:
+        with pytest.raises(ResultsUnwritableError, match=r'results folder full: .* has 1\.5 MB '
+                                                         r'free, a trial needs about 2\.0 MB'):
+            sequencer(node).check_space(folder)
+    else:
+        sequencer(node).check_space(folder)
