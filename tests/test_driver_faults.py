@@ -6,25 +6,29 @@ each gives its one clear message and a documented exit status, and nothing drive
   not centred at 5.0 V". Positions in mm (beyond the stroke, or scattering at rest) and gauge
   pressures fail its ``units`` check before it drives.
 * The experiment on a physical rig (2-trial designs, 2 s trials): a driver clock stepping back
-  10 s ends the trial at once, positions in mm and gauge pressures fail the trials with the
-  plausibility line; exit 4 (failed trials), the run goes on to the next trial.
+  or forward 10 s ends the trial at once, positions in mm and gauge pressures fail the trials
+  with the plausibility line; exit 4 (failed trials), the run goes on to the next trial. A
+  second controller started during trial 1 fails it naming both, and (still there) stops the
+  run before trial 2 with exit 2, as the start-up check would.
 """
 
+import contextlib
 import os
 import random
 import re
 import signal
 import subprocess
-from contextlib import contextmanager
 
 import pandas as pd
 import pytest
-from graph_tools import LOOSE_LOOP_LIMITS, wait_for_log, without_package
+from graph_tools import LOOSE_LOOP_LIMITS, experiment, read_until, wait_for_log, without_package
+from launch_graph import stop
 
 from pneu_runtime.status import ExitStatus
 
 pytestmark = pytest.mark.graph
 DOUBLE = ['ros2', 'run', 'pneu_contract', 'driver_double']
+CONTROLLER = ['ros2', 'run', 'pneu_fuzzy_controller', 'controller']
 TEN_VOLTS = ['-p', 'valve_min_voltage:=0.0', '-p', 'valve_centre_voltage:=5.0',
              '-p', 'valve_max_voltage:=10.0']
 DURATION = 2.0  # [s] per trial
@@ -36,7 +40,7 @@ def domain_env(request, env=None) -> dict:
     return dict(os.environ if env is None else env, ROS_DOMAIN_ID=str(domain))
 
 
-@contextmanager
+@contextlib.contextmanager
 def nodes(commands, env, log_path, ready):
     """Start ``commands`` (each in its own process group, output to ``log_path``), wait for
     the ``ready`` lines, stop them with SIGINT at the end (SIGKILL if they hang)."""
@@ -98,27 +102,52 @@ def test_check_driver_names_the_fault_and_drives_nothing_blind(request, tmp_path
 
 # -- the experiment on a physical rig --------------------------------------------------------------
 
-def run_experiment(request, tmp_path, double_options):
+def run_experiment(request, tmp_path, double_options, duration=DURATION, during=None):
     """The double (with ``double_options``) and the controller, neither able to import
-    pneu_plant, and a 2-trial physical-rig experiment; (exit status, output, trials.csv)."""
+    pneu_plant, and a 2-trial physical-rig experiment of ``duration`` [s] trials;
+    ``during(env, folder)``: a context entered once trial 1 records, left when the run has
+    ended. (exit status, output, trials.csv)."""
     env = domain_env(request, without_package('pneu_plant'))
     design = tmp_path / 'design.csv'
     pd.DataFrame({'trial': [1, 2], 'm': [5.0, 5.0], 'Ps': [0.4, 0.6],
                   'd': [0.025, 0.025]}).to_csv(design, index=False)
     results = tmp_path / 'results'
-    controller = ['ros2', 'run', 'pneu_fuzzy_controller', 'controller']
-    with nodes([DOUBLE + double_options, controller], env, tmp_path / 'nodes.log',
+    with nodes([DOUBLE + double_options, CONTROLLER], env, tmp_path / 'nodes.log',
                ['driver double up', 'controller up']):
-        run = subprocess.run(
-            ['ros2', 'run', 'pneu_experiment', 'experiment', '--ros-args', '-p', 'rig:=physical',
-             '-p', 'operator_prompt:=false', '-p', f'design:={design}', '-p', 'analyze:=false',
-             '-p', f'duration:={DURATION}', '-p', f'results_dir:={results}',
-             # (a loaded machine stalled the double 0.83 s once: no stall is tested here)
-             '-p', 'stall_timeout:=2.0', *LOOSE_LOOP_LIMITS],
-            capture_output=True, text=True, timeout=180, env=env)
-    output = run.stdout + run.stderr
+        run = experiment('-p', 'rig:=physical', '-p', 'operator_prompt:=false',
+                         '-p', f'design:={design}', '-p', 'analyze:=false',
+                         '-p', f'duration:={duration}', '-p', f'results_dir:={results}',
+                         # (a loaded machine stalled the double 0.83 s once: no stall is
+                         # tested here)
+                         '-p', 'stall_timeout:=2.0', *LOOSE_LOOP_LIMITS, env=env)
+        try:
+            output = read_until(run, 'recording', timeout=120.0) if during else ''
+            with during(env, tmp_path) if during else contextlib.nullcontext():
+                output += run.communicate(timeout=180)[0]
+        finally:
+            stop(run)
     assert 'Traceback' not in output, output
     return run.returncode, output, pd.read_csv(results / 'trials.csv')
+
+
+@contextlib.contextmanager
+def second_commander(env, folder):
+    """A leftover controller, ``/controller_old``, started while trial 1 records."""
+    with nodes([[*CONTROLLER, '--ros-args', '-r', '__node:=controller_old']], env,
+               folder / 'second.log', ['controller up']):
+        yield
+
+
+def test_a_second_commander_during_a_trial_fails_it_naming_both(request, tmp_path):
+    # 6 s trials: the leftover controller starts (a second or two) and is seen within the first.
+    status, output, table = run_experiment(request, tmp_path, [], duration=6.0,
+                                           during=second_commander)
+    both = ('two nodes publish /valve/command: /controller, /controller_old; only /controller '
+            'may command the valve')
+    assert list(table['status']) == [f'failed: {both}'], table
+    # Still there before trial 2: the one-rig check refuses to go on, as at start-up.
+    assert status == ExitStatus.USAGE, output
+    assert f'before trial 2: {both}' in output, output
 
 
 @pytest.mark.parametrize('double_options, first, second', [
@@ -126,8 +155,9 @@ def run_experiment(request, tmp_path, double_options):
                  r'failed: driver clock stepped back 10\.000 s at t = 1\.\d{3} s', 'next',
                  id='clock-step-back'),
     pytest.param(['--clock-step', '10', '1.0'],
-                 r'failed: driver clock stepped forward 10\.000 s at t = 1\.\d{3} s', 'next',
-                 id='clock-step-forward'),
+                 r'failed: driver clock stepped forward (9\.9[5-9]\d|10\.0[0-4]\d) s at '
+                 r't = 1\.\d{3} s', 'next',
+                 id='clock-step-forward'),  # (ahead of the receipts: their jitter, < 50 ms)
     pytest.param(['--position-scale', '1000', '--position-noise', '0'],
                  r'failed: x = .* m is beyond the 0\.2 m stroke: is the position in mm',
                  'same', id='mm'),

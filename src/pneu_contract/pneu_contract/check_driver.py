@@ -4,10 +4,11 @@ emulator, or the driver of a physical valve and its transducers) follows the dri
 
 The checker drives the valve itself, so the controller must not be running (the experiment may
 not either). It never drives blind: it first reads the driver's declared valve range
-(``valve_*_voltage``) and refuses to drive when it differs from its own; where the driver
-declares none, its first commands are brief pulses of its centre voltage, and a piston that
-moves stops it (the driver's fail-safe then centres the valve). Readings in the wrong units
-(``units``: ``pneu_contract.plausibility``) stop it before it drives, too. It checks the topics,
+(``valve_*_voltage``) and refuses to drive when it differs from its own or cannot be read;
+where a realtime driver declares none, its first commands are brief pulses of its centre
+voltage, and a piston that moves stops it (the driver's fail-safe then centres the valve).
+Readings in the wrong units (``units``: ``pneu_contract.plausibility``) stop it before it
+drives, too. It checks the topics,
 their types and QoS (what the driver offers against what
 the rig's subscribers ask), the state rate and jitter, monotonic stamps, the optional chamber
 pressures, /diagnostics, the response to a small opening and the return to centre, and the
@@ -34,7 +35,7 @@ from sensor_msgs.msg import FluidPressure, JointState
 from pneu_contract import contract, messages, plausibility
 from pneu_contract import driver_checks as checks
 from pneu_contract.driver_checks import Check
-from pneu_contract.driver_graph import DriverGraph
+from pneu_contract.driver_graph import DriverGraph, ParameterSilenceError
 from pneu_contract.parameters import valve_params, valve_range
 from pneu_runtime.loop import take_messages
 from pneu_runtime.params import Param, declare
@@ -67,8 +68,10 @@ PARAMS = (
           0.001, 1.0, unit='1'),
     Param('stroke', 0.2, 'Stroke of the cylinder (the drives keep off its ends)', 1e-3, 5.0,
           unit='m'),
-    Param('supply_pressure', 0.6e6, 'Supply pressure of the rig, gauge (no chamber may read '
-          'more than 10 % above it)', 1e4, 1.6e6, unit='Pa'),
+    Param('supply_pressure', plausibility.UNKNOWN_SUPPLY, 'Supply pressure of the rig, gauge '
+          '(no chamber may read more than 10 % above it); the default is the highest the '
+          'contract allows, so any shop air passes: give the rig\'s own for a tighter check',
+          1e4, plausibility.UNKNOWN_SUPPLY, unit='Pa'),
     Param('discovery_timeout', 10.0, 'How long to wait for the driver to appear', 0.1, 600.0,
           unit='s'),
     *valve_params("Coil voltage of the driver's valve"),
@@ -192,7 +195,10 @@ class DriverChecker(Node):
         result, drivers = graph.checks()
         if result[0].passed is False:
             return result
-        declared = graph.declared_range(drivers)
+        try:
+            declared = graph.declared_range(drivers)
+        except ParameterSilenceError as error:
+            return [*result, Check('valve range', False, str(error))]
         clock_published = any(n in drivers for n in graph.publishers(contract.CLOCK_TOPIC))
         listen_from = len(self.stamps)
         self.run_wall(LISTEN, None)
@@ -416,10 +422,11 @@ def not_blamed(units: Check, motion: list[Check]) -> list[Check]:
 
 def centre_pulses(checker: DriverChecker) -> Check:
     """Undeclared valve range: brief pulses of the checker's centre voltage, each followed by
-    silence, the piston watched; the first that moves it ends the commands."""
-    home = checker.position()
+    silence, the piston watched; the first that moves it ends the commands. Each pulse is
+    measured from where the piston was when it began, so a valve's slow creep over the
+    pulses adds nothing."""
     for length in PULSES:
-        first = len(checker.positions)
+        home, first = checker.position(), len(checker.positions)
         checker.run_for(length, checker.centred)
         checker.run_for(PULSE_WATCH, lambda stamp_ns: None)
         moved = float(np.nanmax(np.abs(np.asarray(checker.positions[first:]) - home)))

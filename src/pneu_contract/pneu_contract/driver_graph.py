@@ -24,6 +24,10 @@ def _policies(qos) -> str:
     return f'{qos.reliability.name.lower().replace("_", " ")}/{qos.durability.name.lower()}'
 
 
+class ParameterSilenceError(RuntimeError):
+    """A driver's parameter services did not answer: its declared valve range is unknown."""
+
+
 class DriverGraph:
     """The graph as the checker node sees it (its own endpoints left out).
 
@@ -69,19 +73,24 @@ class DriverGraph:
 
     def declared_range(self, drivers):
         """The ValveRange the driver declares (parameters ``valve_*_voltage``), or None when it
-        declares none (no parameter services, those parameters unset, or no answer)."""
+        declares none (no parameter services, or those parameters unset or inconsistent).
+        ParameterSilenceError when its parameter services are there but do not answer within
+        ``PARAMETER_TIMEOUT``: what it declares is then unknown, and nothing may be driven."""
         for driver in sorted(drivers):
             namespace, _, name = driver.rpartition('/')
             services = dict(self.node.get_service_names_and_types_by_node(name, namespace or '/'))
             if f'{driver}/get_parameters' not in services:
                 continue
             client = AsyncParameterClient(self.node, driver)
-            if not client.wait_for_services(timeout_sec=PARAMETER_TIMEOUT):
-                continue
-            future = client.get_parameters(VALVE_PARAMETERS)
-            rclpy.spin_until_future_complete(self.node, future, timeout_sec=PARAMETER_TIMEOUT)
-            if future.result() is None:
-                continue
+            future = (client.get_parameters(VALVE_PARAMETERS)
+                      if client.wait_for_services(timeout_sec=PARAMETER_TIMEOUT) else None)
+            if future is not None:
+                rclpy.spin_until_future_complete(self.node, future,
+                                                 timeout_sec=PARAMETER_TIMEOUT)
+            if future is None or future.result() is None:
+                raise ParameterSilenceError(
+                    f'{driver} has parameter services but did not answer within '
+                    f'{PARAMETER_TIMEOUT:g} s: its valve range is unknown (nothing was driven)')
             values = {n: parameter_value_to_python(v)
                       for n, v in zip(VALVE_PARAMETERS, future.result().values, strict=True)}
             try:

@@ -27,7 +27,8 @@ Thresholds and why:
   the velocity must match the position's change, with a least-squares gain within
   ``VELOCITY_GAIN_TOLERANCE`` (25 %) of 1. Judged only when the piston moves faster than
   ``MIN_JUDGED_SPEED`` (10 mm/s RMS over the chunks; the double's position noise gives about
-  1.4 mm/s).
+  1.4 mm/s) over a travel of at least ``MIN_JUDGED_TRAVEL`` (5 mm: a noisy transducer at rest,
+  0.14 mm RMS, already reaches 10 mm/s over 20 ms chunks, but spans about 1 mm).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ REST_TOLERANCE = 20e3  # [Pa]
 CHUNK = 20  # samples
 VELOCITY_GAIN_TOLERANCE = 0.25
 MIN_JUDGED_SPEED = 0.01  # [m/s]
+MIN_JUDGED_TRAVEL = 0.005  # [m]
 MM = 1000.0  # a reading in mm is this many times the one in m
 
 
@@ -225,7 +227,8 @@ def velocity_problem(stamps_ns, positions, velocities) -> str | None:
     span = np.diff(seconds[ends])
     steps = ((v[1:] + v[:-1]) / 2.0 * np.diff(seconds))[:ends[-1]]
     integral = np.add.reduceat(steps, ends[:-1])
-    if not np.sqrt(np.mean((moved / span) ** 2)) >= MIN_JUDGED_SPEED:
+    if not (np.sqrt(np.mean((moved / span) ** 2)) >= MIN_JUDGED_SPEED
+            and np.ptp(x) >= MIN_JUDGED_TRAVEL):
         return None
     gain = float(np.dot(integral, moved) / np.dot(moved, moved))
     if abs(gain - 1.0) <= VELOCITY_GAIN_TOLERANCE:

@@ -106,6 +106,12 @@ def test_velocity_is_not_judged_at_rest_or_when_absent():
     rest = np.full(stamps.size, 0.05) + np.random.default_rng(1).normal(0.0, 20e-6, stamps.size)
     assert plausibility.velocity_problem(stamps, rest, 1000.0 * v) is None  # no motion to judge
     assert plausibility.velocity_problem(stamps, x, np.full(stamps.size, np.nan)) is None
+    # A noisy transducer at rest (0.3 mm RMS: about 20 mm/s over 20 ms chunks) and a true zero
+    # velocity: no travel to judge it by, so it is no "velocity is 0 times ..." (100 ms probe).
+    probe = slice(0, 100)
+    noisy = 0.05 + np.random.default_rng(2).normal(0.0, 0.3e-3, stamps.size)
+    assert plausibility.velocity_problem(stamps[probe], noisy[probe],
+                                         np.zeros(100)) is None
 
 
 def test_stream_problems_gathers_one_line_per_problem():

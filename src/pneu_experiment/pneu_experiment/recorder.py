@@ -43,8 +43,9 @@ ACK_PERIOD = 0.02  # [s]
 # plausibility checks), so per message it would cost more than the tick; RECORDER_DEPTH holds
 # 10 s of each stream, and the stall checks work in tenths of seconds.
 BATCH_PERIOD = 0.01  # [s]
-# A state stamp that runs ahead of its receipt by more than this is a driver clock stepped
-# forward (a driver that stalled, or ticks it skipped, advance stamps and receipts alike).
+# Stamps that advance this much more than their receipts, from one state to the next, are a
+# driver clock stepped forward (a driver that stalled, or ticks it skipped, advance stamps and
+# receipts alike).
 CLOCK_JUMP_NS = 500_000_000
 
 
@@ -82,10 +83,10 @@ class Recorder:
         self.offered = {}  # topic -> offered QoS profiles seen when the recording started
         self.record = None
         self.latest_state = None  # (stamp_ns, CDR bytes) of the newest state
-        self._latest_receive_ns = None  # [ns] when it was received (None: not in this window)
+        self._latest_receive_ns = None  # [ns] when it was received (None: no pace to compare)
         self.last_state_wall = self.last_new_state_wall = None  # [s] monotonic
         self.latest_answered_ns = -1  # the newest state stamp a command answered
-        self.stamp_step = None  # (at stamp [ns], step [ns]): the driver's clock went back
+        self.stamp_step = None  # (at stamp [ns], step [ns]): the driver's clock stepped
         self._ack_publisher = None
         self._acked = (None, 0.0)  # (stamp [ns], wall [s]) of the last acknowledgement
         self._grid = {}  # lockstep: topic -> Contiguous, while a window is open
@@ -137,8 +138,8 @@ class Recorder:
     def _note_states(self, stamps: list, received: list) -> None:
         """The stall checks' view of the states of one pass (their stamps [ns]; (bytes, receive
         time [ns]) pairs): when one came, when a new one came, a driver clock that stepped
-        (``stamp_step``: (stamp before it [ns], the step beyond one period [ns], negative
-        back))."""
+        (``stamp_step``: (stamp before it [ns], the step [ns]: back, negative, beyond one period;
+        forward, how far the stamps ran ahead of their receipts))."""
         now = time.monotonic()
         self.last_state_wall = now
         previous = self.latest_state[0] if self.latest_state else None
@@ -149,8 +150,10 @@ class Recorder:
             if previous is not None and self.stamp_step is None:
                 ahead = (0 if received_before is None  # (a new window: no pace to compare)
                          else (stamp_ns - previous) - (receive_ns - received_before))
-                if stamp_ns < previous or ahead > CLOCK_JUMP_NS:
+                if stamp_ns < previous:
                     self.stamp_step = (previous, stamp_ns - previous - PERIOD_NS)
+                elif ahead > CLOCK_JUMP_NS:
+                    self.stamp_step = (previous, ahead)
             previous, received_before = stamp_ns, receive_ns
         self.latest_state, self._latest_receive_ns = (stamps[-1], received[-1][0]), received[-1][1]
 
@@ -184,13 +187,14 @@ class Recorder:
         streams whose ticks the acknowledgements wait for (lockstep)."""
         self.record = TrialRecord(start_ns, start_ns + int(round(duration * 1e9)))
         self.stamp_step = None
-        self._latest_receive_ns = None
         if self._ack_publisher is not None:
             self._grid = {topic: Contiguous(start_ns) for topic in grid_topics}
         if self.latest_state is not None:  # the current state counts as this trial's first
             stamp_ns, data = self.latest_state
-            if stamp_ns >= start_ns:
-                self.add(STATE, [(data, time.time_ns())])
+            if stamp_ns >= start_ns:  # (when it came: a pause since is not the clock's pace)
+                self.add(STATE, [(data, self._latest_receive_ns or time.time_ns())])
+            else:  # the states before the window (another trial's) set no pace
+                self._latest_receive_ns = None
         return self.record
 
     def close(self) -> TrialRecord:

@@ -224,10 +224,12 @@ class PhysicalRig:
 
     def prepare(self, trial) -> int | str:
         self.operator_settings(trial)
-        problem = self.implausible(trial) or self.home()
-        if problem is not None:  # a homing that failed on readings in the wrong units says so
-            return self.implausible(trial) or problem
-        return self.node.recorder.latest_state[0]
+        problem = self.implausible(trial)
+        if problem is None:
+            problem = self.home()
+            if problem is not None:  # a homing that failed on readings in the wrong units says so
+                problem = self.implausible(trial) or problem
+        return self.node.recorder.latest_state[0] if problem is None else problem
 
     def implausible(self, trial) -> str | None:
         """The plausibility rules on the latest ``PROBE`` of states and pressures."""
@@ -237,9 +239,12 @@ class PhysicalRig:
             self.node.peers.spin_for(PROBE)
         finally:
             recorder.close()
-        states = sorted(decode_state(data) for _, _, data in record.messages.get(STATE, []))
-        pressures = [np.array([decode_pressure(data)[1] for _, _, data in
-                               record.messages.get(topic, [])]) for topic in PRESSURES]
+        try:
+            states = sorted(decode_state(data) for _, _, data in record.messages.get(STATE, []))
+            pressures = [np.array([decode_pressure(data)[1] for _, _, data in
+                                   record.messages.get(topic, [])]) for topic in PRESSURES]
+        except ValueError as error:  # a state without the piston's position, ...
+            return str(error)
         problems = plausibility.stream_problems(
             self.limits(trial), [s[0] for s in states], [s[1] for s in states],
             [s[2] for s in states], [p if p.size else None for p in pressures])

@@ -5,7 +5,8 @@ from types import SimpleNamespace
 
 import pytest
 
-from pneu_experiment.recorder import CLOCK_JUMP_NS, PERIOD_NS, Recorder
+from pneu_contract import cdr
+from pneu_experiment.recorder import CLOCK_JUMP_NS, PERIOD_NS, STATE, Recorder
 
 MS = 1_000_000  # [ns]
 
@@ -27,7 +28,7 @@ def ticks(count, stamp0=0, receive0=0):
 @pytest.mark.parametrize('pairs, step', [
     pytest.param(ticks(5), None, id='steady'),
     pytest.param(ticks(5) + ticks(5, 2000 * MS, 2000 * MS), None, id='stalled 2 s'),
-    pytest.param(ticks(5) + ticks(5, 500 * MS, 5 * MS), None, id='skipped 495 ms at once'),
+    pytest.param(ticks(5) + ticks(5, 500 * MS, 5 * MS), None, id='495 ms ahead: under the limit'),
     pytest.param(ticks(5) + ticks(5, 10_005 * MS, 5 * MS), (4 * MS, 10_000 * MS),
                  id='forward 10 s'),
     pytest.param(ticks(5, 10_000 * MS) + ticks(5, 4 * MS, 5 * MS), (10_004 * MS, -10_001 * MS),
@@ -38,5 +39,28 @@ def test_a_stepped_driver_clock_is_told_from_a_stall(pairs, step):
     assert _states(pairs) == step
 
 
-def test_the_forward_limit_is_beyond_any_gap_the_record_checks_allow():
-    assert CLOCK_JUMP_NS >= 100 * PERIOD_NS  # gaps of up to 20 ms are a record's own matter
+def test_the_forward_limit_is_beyond_any_gap_a_record_may_have():
+    assert CLOCK_JUMP_NS >= 20 * PERIOD_NS  # gaps up to max_gap (20 ms) are the record's matter
+
+
+def _recorder():
+    return Recorder(SimpleNamespace(resolve_topic_name=lambda topic: topic), loop=None)
+
+
+def _state(stamp_ns):
+    return cdr.STATE.pack(stamp_ns, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize('start, first', [(10_000 * MS, 10_001 * MS), (20_000 * MS, 20_000 * MS)],
+                         ids=['window at the latest state', 'window after a reset'])
+def test_a_pause_before_the_window_is_no_clock_step(start, first):
+    """The experiment paused 0.7 s before opening the window; the states queued meanwhile
+    were received at their own pace: no step (the pause is no driver's)."""
+    recorder = _recorder()
+    recorder.add(STATE, [(_state(10_000 * MS), 1_000 * MS)])
+    recorder.open(start, 1.0)
+    recorder.add(STATE, [(_state(first + k * PERIOD_NS), 1_000 * MS + (k + 1) * MS)
+                         for k in range(5)])
+    assert recorder.stamp_step is None
+    recorder.add(STATE, [(_state(first + 10_005 * MS), 1_006 * MS)])
+    assert recorder.stamp_step == (first + 4 * PERIOD_NS, 10_000 * MS)  # a real step still is

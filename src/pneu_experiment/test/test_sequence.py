@@ -1,11 +1,11 @@
 """The experiment's sequencing, in-process: an incomplete record runs again then fails, the
 experiment's own pause is no peer's fault, the confirmation trial, the operator's prompts."""
 
+import csv
 import errno
 import json
 from types import SimpleNamespace
 
-import pandas as pd
 import pytest
 import rclpy
 
@@ -189,7 +189,8 @@ def test_a_full_disk_while_writing_a_record_is_one_line_and_exit_6(node, tmp_pat
     assert 'results folder full: writing ' in err and 'trial_02.mcap failed (No space left on ' \
         'device). Completed trials are in ' in err and 'free space and run again' in err
     assert 'Traceback' not in err
-    assert list(pd.read_csv(tmp_path / 'trials.csv')['trial']) == [1]
+    with (tmp_path / 'trials.csv').open(newline='') as table:
+        assert [row['trial'] for row in csv.DictReader(table)] == ['1']
     runner.writer = SimpleNamespace(append=_full, path=tmp_path / 'trials.csv')
     with pytest.raises(ResultsUnwritableError, match='results folder full: writing .*trials.csv'):
         runner.append({'trial': 3})  # the table itself on a full disk
@@ -215,3 +216,20 @@ def test_space_for_twice_the_previous_trial_is_checked_before_each(node, tmp_pat
             sequencer(node).check_space(folder)
     else:
         sequencer(node).check_space(folder)
+
+
+@pytest.mark.parametrize('joint, positions, reason', [
+    (['other'], [0.1], "joint state has no 'piston' joint"),
+    (['piston'], [], "joint state carries no position for 'piston'"),
+], ids=['another joint', 'no position'])
+def test_a_state_that_cannot_be_read_fails_the_trial_not_the_run(joint, positions, reason):
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from pneu_contract import plausibility
+    from pneu_experiment.sequence import ImplausibleError, check_latest_readings
+
+    data = serialize_message(JointState(name=joint, position=positions))
+    with pytest.raises(ImplausibleError, match=reason):
+        check_latest_readings((0, data), SimpleNamespace(messages={}),
+                              plausibility.Limits(0.2, 0.4e6))

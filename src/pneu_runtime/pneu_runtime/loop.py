@@ -44,7 +44,9 @@ class StreamLoop:
     """
 
     HOUSEKEEPING_PERIOD = 1.0  # [s]
-    POLL_INTERVAL = 0.005  # [s] the longest a service, client or timer waits for its pass
+    # [s] the longest a service, client or timer waits for its pass (batch_period instead, when
+    # set; a future's done-callbacks wait for housekeeping: callers poll future.done())
+    POLL_INTERVAL = 0.005
 
     def __init__(self, node, streams=()):
         self.node = node

@@ -4,6 +4,7 @@ In-process nodes on a ROS domain of the test's own (200-232, as the other packag
 """
 
 import random
+import threading
 import time
 import types
 
@@ -176,19 +177,28 @@ def test_without_streams_a_request_wakes_the_wait(rig):
     loop.close()
 
 
-def test_batch_mode_drains_a_periods_messages_in_one_call(rig):
-    """With batch_period no message wakes the loop: it sleeps to the poll and takes all that
-    came, in one call of the batch callback."""
+def test_batch_mode_does_not_wake_per_message(rig):
+    """With batch_period no message wakes the loop: a pass sleeps to the next poll and takes
+    all that came meanwhile, in one call of the batch callback (a loop woken per message
+    would return with the first)."""
     loop = StreamLoop(rig.node)
     batches = []
     loop.add_stream(rig.subscription, batches.append)
     _discovered(rig, loop)
-    loop.batch_period = 0.05
-    for stamp in range(1, 11):
-        rig.publisher.publish(_state(stamp))
-    time.sleep(0.1)  # all have come: a loop woken per message would have taken them one by one
-    deadline = time.monotonic() + DISCOVERY
-    while not batches and time.monotonic() < deadline:
-        loop.spin_once(1.0)
-    assert [len(batch) for batch in batches] == [10]
+    loop.batch_period = 0.5
+    loop.spin_once(0.0)  # a poll now: the next is due batch_period later
+
+    def publish():
+        for stamp in range(1, 11):
+            rig.publisher.publish(_state(stamp))
+            time.sleep(0.005)
+
+    publisher = threading.Thread(target=publish)
+    start = time.monotonic()
+    publisher.start()
+    loop.spin_once(2.0)
+    elapsed = time.monotonic() - start
+    publisher.join()
+    assert elapsed >= 0.4  # (the poll, not the first message, ended the pass)
+    assert len(batches) == 1 and len(batches[0]) >= 2, [len(batch) for batch in batches]
     loop.close()

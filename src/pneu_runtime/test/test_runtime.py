@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from pneu_runtime import program
 from pneu_runtime.params import (
     Param,
     StartupError,
@@ -20,8 +21,16 @@ from pneu_runtime.params import (
 from pneu_runtime.program import stop_signals_interrupt
 
 
+@pytest.fixture()
+def stop_flag_cleared():
+    """The stop the test requests is cleared after it: the tests after it run in this same
+    process (otherwise every later loop would stop at once, as a signalled node does)."""
+    yield
+    program._stop.clear()
+
+
 @pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM], ids=['INT', 'TERM'])
-def test_a_stop_signal_interrupts_long_work_at_once(stop_signal):
+def test_a_stop_signal_interrupts_long_work_at_once(stop_signal, stop_flag_cleared):
     before = signal.getsignal(stop_signal)
     start = time.monotonic()
     with pytest.raises(KeyboardInterrupt), stop_signals_interrupt():
