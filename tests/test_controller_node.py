@@ -21,7 +21,10 @@ from pneu_fuzzy_controller.controller_node import ControllerNode
 from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
 from pneu_plant.plant_node import PlantNode
 
-pytestmark = pytest.mark.graph
+# A domain of each test's own: one test here makes an in-process 'plant' (PlantNode), whose
+# participant can outlive the test in its domain; in the session's domain the next graph tests
+# then saw two plants and refused to run (one rig per graph).
+pytestmark = [pytest.mark.graph, pytest.mark.usefixtures('own_ros_domain')]
 
 TEN_VOLT_VALVE = ('valve_min_voltage:=0.0', 'valve_centre_voltage:=5.0',
                   'valve_max_voltage:=10.0')
