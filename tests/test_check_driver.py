@@ -232,11 +232,6 @@ def test_the_emulators_closed_loop_streams_are_plausible():
 
 # -- the checker against running drivers -----------------------------------------------------------
 
-def domain_id(request) -> str:
-    """A ROS domain of the test's own (100-199), so no two node tests hear each other."""
-    return str(100 + random.Random(f'{os.getpid()}:{request.node.nodeid}').randrange(100))
-
-
 def start(command, env):
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=env, start_new_session=True)
@@ -259,6 +254,7 @@ DOUBLE_COMMAND = ['ros2', 'run', 'pneu_contract', 'driver_double']
 
 
 @pytest.mark.graph
+@pytest.mark.usefixtures('own_ros_domain')
 @pytest.mark.slow
 @pytest.mark.parametrize('driver, checker_args, failed', [
     pytest.param(PLANT + ['-p', 'clock_mode:=realtime'], [], set(), id='plant-realtime'),
@@ -273,8 +269,8 @@ DOUBLE_COMMAND = ['ros2', 'run', 'pneu_contract', 'driver_double']
                  {'fail-safe: silence', 'fail-safe: NaN stream'}, id='no-fail-safe'),
     pytest.param(DOUBLE_COMMAND + ['--rate', '500'], [], {'state rate'}, id='500Hz'),
 ])
-def test_check_driver_on_a_running_driver(request, tmp_path, driver, checker_args, failed):
-    env = dict(os.environ, ROS_DOMAIN_ID=domain_id(request))
+def test_check_driver_on_a_running_driver(tmp_path, driver, checker_args, failed):
+    env = dict(os.environ)
     process = start(driver, env)
     try:
         checker = subprocess.run(['ros2', 'run', 'pneu_contract', 'check_driver',
@@ -297,9 +293,10 @@ def test_check_driver_on_a_running_driver(request, tmp_path, driver, checker_arg
 
 
 @pytest.mark.graph
+@pytest.mark.usefixtures('own_ros_domain')
 @pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM], ids=['INT', 'TERM'])
-def test_the_double_stops_cleanly_and_never_imports_the_plant(request, stop_signal):
-    env = dict(os.environ, ROS_DOMAIN_ID=domain_id(request), PYTHONVERBOSE='1')
+def test_the_double_stops_cleanly_and_never_imports_the_plant(stop_signal):
+    env = dict(os.environ, PYTHONVERBOSE='1')
     process = start(DOUBLE_COMMAND, env)
     lines, deadline = [], time.monotonic() + 20.0
     while time.monotonic() < deadline and not (lines and 'driver double up' in lines[-1]):
@@ -316,10 +313,11 @@ def test_the_double_stops_cleanly_and_never_imports_the_plant(request, stop_sign
 
 
 @pytest.mark.graph
+@pytest.mark.usefixtures('own_ros_domain')
 @pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM], ids=['INT', 'TERM'])
-def test_the_checker_stops_at_once_on_a_signal(request, tmp_path, stop_signal):
+def test_the_checker_stops_at_once_on_a_signal(tmp_path, stop_signal):
     """Waiting for a driver that never comes, a stop signal ends it as an interrupted job."""
-    env = dict(os.environ, ROS_DOMAIN_ID=domain_id(request))
+    env = dict(os.environ)
     process = subprocess.Popen(['ros2', 'run', 'pneu_contract', 'check_driver', '--ros-args',
                                 '-p', 'discovery_timeout:=60.0'], stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True, env=env, cwd=tmp_path)

@@ -14,7 +14,6 @@ each gives its one clear message and a documented exit status, and nothing drive
 
 import contextlib
 import os
-import random
 import re
 import signal
 import subprocess
@@ -26,18 +25,13 @@ from launch_graph import stop
 
 from pneu_runtime.status import ExitStatus
 
-pytestmark = pytest.mark.graph
+# Each test in a ROS domain of its own (conftest.py): nothing of another test's nodes is seen.
+pytestmark = [pytest.mark.graph, pytest.mark.usefixtures('own_ros_domain')]
 DOUBLE = ['ros2', 'run', 'pneu_contract', 'driver_double']
 CONTROLLER = ['ros2', 'run', 'pneu_fuzzy_controller', 'controller']
 TEN_VOLTS = ['-p', 'valve_min_voltage:=0.0', '-p', 'valve_centre_voltage:=5.0',
              '-p', 'valve_max_voltage:=10.0']
 DURATION = 2.0  # [s] per trial
-
-
-def domain_env(request, env=None) -> dict:
-    """A ROS domain of the test's own (200-229), so no two node tests hear each other."""
-    domain = 200 + random.Random(f'{os.getpid()}:{request.node.nodeid}').randrange(30)
-    return dict(os.environ if env is None else env, ROS_DOMAIN_ID=str(domain))
 
 
 @contextlib.contextmanager
@@ -84,9 +78,9 @@ def failed_rows(stdout: str) -> dict:
                  'chamber 1 reads 0 kPa absolute, below atmospheric (101 kPa): are the pressures '
                  'gauge', id='gauge'),
 ])
-def test_check_driver_names_the_fault_and_drives_nothing_blind(request, tmp_path, double_options,
+def test_check_driver_names_the_fault_and_drives_nothing_blind(tmp_path, double_options,
                                                               checker_args, failed, message):
-    env = domain_env(request)
+    env = dict(os.environ)
     with nodes([DOUBLE + double_options], env, tmp_path / 'double.log', ['driver double up']):
         checker = subprocess.run(['ros2', 'run', 'pneu_contract', 'check_driver', '--ros-args',
                                   *checker_args], capture_output=True, text=True, env=env,
@@ -102,12 +96,12 @@ def test_check_driver_names_the_fault_and_drives_nothing_blind(request, tmp_path
 
 # -- the experiment on a physical rig --------------------------------------------------------------
 
-def run_experiment(request, tmp_path, double_options, duration=DURATION, during=None):
+def run_experiment(tmp_path, double_options, duration=DURATION, during=None):
     """The double (with ``double_options``) and the controller, neither able to import
     pneu_plant, and a 2-trial physical-rig experiment of ``duration`` [s] trials;
     ``during(env, folder)``: a context entered once trial 1 records, left when the run has
     ended. (exit status, output, trials.csv)."""
-    env = domain_env(request, without_package('pneu_plant'))
+    env = without_package('pneu_plant')
     design = tmp_path / 'design.csv'
     pd.DataFrame({'trial': [1, 2], 'm': [5.0, 5.0], 'Ps': [0.4, 0.6],
                   'd': [0.025, 0.025]}).to_csv(design, index=False)
@@ -138,9 +132,9 @@ def second_commander(env, folder):
         yield
 
 
-def test_a_second_commander_during_a_trial_fails_it_naming_both(request, tmp_path):
+def test_a_second_commander_during_a_trial_fails_it_naming_both(tmp_path):
     # 6 s trials: the leftover controller starts (a second or two) and is seen within the first.
-    status, output, table = run_experiment(request, tmp_path, [], duration=6.0,
+    status, output, table = run_experiment(tmp_path, [], duration=6.0,
                                            during=second_commander)
     both = ('two nodes publish /valve/command: /controller, /controller_old; only /controller '
             'may command the valve')
@@ -165,9 +159,9 @@ def test_a_second_commander_during_a_trial_fails_it_naming_both(request, tmp_pat
                  r'failed: chamber 1 reads \d+ kPa absolute, below atmospheric \(101 kPa\): are '
                  'the pressures gauge', 'same', id='gauge'),
 ])
-def test_a_faulty_driver_fails_the_trial_with_its_reason(request, tmp_path, double_options,
+def test_a_faulty_driver_fails_the_trial_with_its_reason(tmp_path, double_options,
                                                          first, second):
-    status, output, table = run_experiment(request, tmp_path, double_options)
+    status, output, table = run_experiment(tmp_path, double_options)
     assert status == ExitStatus.FAILED_TRIALS, output
     statuses = list(table['status'])
     assert len(statuses) == 2, table

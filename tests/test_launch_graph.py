@@ -209,15 +209,18 @@ def test_a_killed_launcher_leaves_no_node_and_the_same_command_finishes_the_run(
     finally:
         kill_leftovers(seen)
     assert trials_done(results) < 4  # killed mid-run
-    # The same command again: nothing of the killed graph is in its way.
+    resumes_every_trial_once(command, results)  # nothing of the killed graph in its way
+    print(f'nodes gone {gone_after:.2f} s after the launcher was killed')
+
+
+def resumes_every_trial_once(command, results) -> None:
+    """The same command again: every trial of the four once, and ok. (The analysis after them
+    is not what these tests are about: exit 5 if it fails.)"""
     again = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    # Every trial once, and ok. (The analysis after them is not what this test is about: exit 5
-    # if it fails.)
     assert again.returncode in (ExitStatus.OK, ExitStatus.ANALYSIS_FAILED), \
         again.stdout + again.stderr
     table = pd.read_csv(results / 'trials.csv')
     assert sorted(table['trial']) == [1, 2, 3, 4] and (table['status'] == 'ok').all(), table
-    print(f'nodes gone {gone_after:.2f} s after the launcher was killed')
 
 
 @pytest.mark.graph
@@ -243,11 +246,7 @@ def test_a_power_cut_mid_run_resumes_with_each_trial_once_and_every_record_reada
     finally:
         kill_leftovers(seen)
     assert trials_done(results) < 4  # cut mid-run
-    again = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    assert again.returncode in (ExitStatus.OK, ExitStatus.ANALYSIS_FAILED), \
-        again.stdout + again.stderr
-    table = pd.read_csv(results / 'trials.csv')
-    assert sorted(table['trial']) == [1, 2, 3, 4] and (table['status'] == 'ok').all(), table
+    resumes_every_trial_once(command, results)
     files = sorted((results / 'mcap').glob('*.mcap'))
     assert [f.name for f in files] == [f'trial_{n:02d}.mcap' for n in (1, 2, 3, 4)]
     for path in files:  # every record readable, none left half-written
