@@ -17,11 +17,20 @@ thread is read around each (``time.thread_time``; the wrappers add about 1 us a 
 * ``middleware threads``: the process's CPU time not on its main thread (Fast DDS's receive,
   event and discovery threads).
 
-Each is reported per tick (plant: physics steps; controller: states answered) over the
-experiment's run after a warm-up. The experiment runs instrumented too, counted inside its trial
-windows only (a tick: a state recorded): ``take`` as above, ``wait`` also the loop's sleeps
-between the recorder's batches, ``work`` the recording itself (``Recorder.add``), ``python``
-the loop's polls and the trial's stall and plausibility checks.
+Each is reported per tick, every row per tick of the same 1 kHz state stream, each counted
+where the node meets it:
+
+* plant: a tick is a physics step (``Plant.step``: one state published);
+* controller: a tick is a state answered (a call of ``ControllerNode.state_callback``, which
+  answers every state it reads, with a setpoint or, between trials, without one: the centred
+  valve). ``FuzzyPD.step`` runs only with a setpoint, so it is ``work`` but not the count;
+* experiment: a tick is a state recorded (``Recorder.add`` of the state stream), inside its
+  trial windows only.
+
+Plant and controller are counted over the experiment's run after a warm-up. The experiment
+runs instrumented too: ``take`` as above, ``wait`` also the loop's sleeps between the
+recorder's batches, ``work`` the recording itself (``Recorder.add``), ``python`` the loop's
+polls and the trial's stall and plausibility checks.
 ``main`` returns the lines bench/run_all.py puts on docs/benchmarks.md.
 """
 
@@ -61,6 +70,14 @@ class Counters:
         main = time.clock_gettime(self.main_clock) - self.main_start
         process = time.process_time() - self.process_start
         return {'ticks': self.ticks, 'main': main, 'process': process, **self.spent}
+
+
+def _counted(counters: Counters, function):
+    """``function``, counting a tick per call (its time goes to the categories it calls)."""
+    def wrapper(*args, **kwargs):
+        counters.ticks += 1
+        return function(*args, **kwargs)
+    return wrapper
 
 
 def _timed(counters: Counters, category: str, function, tick: bool = False):
@@ -167,9 +184,11 @@ def instrument(role: str, counters: Counters) -> None:
 
         model.Plant.step = _timed(counters, 'work', model.Plant.step, tick=True)
     else:
-        from pneu_fuzzy_controller import fuzzy_pd
+        from pneu_fuzzy_controller import controller_node, fuzzy_pd
 
-        fuzzy_pd.FuzzyPD.step = _timed(counters, 'work', fuzzy_pd.FuzzyPD.step, tick=True)
+        fuzzy_pd.FuzzyPD.step = _timed(counters, 'work', fuzzy_pd.FuzzyPD.step)
+        node_class = controller_node.ControllerNode
+        node_class.state_callback = _counted(counters, node_class.state_callback)
 
 
 def run_node(role: str, report: Path, ros_args: list) -> int:
@@ -257,7 +276,9 @@ def describe(reports: dict, status: int, load_before: str, priority: list) -> li
              f'reads no process memory in this container), plant and controller '
              f'{"SCHED_FIFO 10" if priority else "normal priority"}, while the experiment '
              f'recorded 3 trials (exit status {status}; it is counted inside its trial windows '
-             f'only); load {load_before} before, {load()} after. CPU time per tick [us]:', '',
+             f'only); load {load_before} before, {load()} after. CPU time per tick [us] (a '
+             'tick: the plant\'s physics step, a state the controller answered, a state the '
+             'experiment recorded):', '',
              '| node | ticks | ' + ' | '.join(columns) + ' |', '|' + ' --- |' * (len(columns) + 2)]
     for role, report in reports.items():
         figures = per_tick(report)

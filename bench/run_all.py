@@ -20,7 +20,15 @@ hand, so a stale figure cannot survive a rerun).
 * then (``--profile SECONDS`` per trial, default 4; 0 for none) plant and controller
   instrumented during one more realtime run with the experiment recording
   (bench/profile_nodes.py: py-spy reads no process memory in this container); the per-tick
-  breakdown goes on the page.
+  breakdown goes on the page;
+* the floor of the graph's topology: its 1 kHz messages with no work at all, as three processes,
+  with plant and controller composed in one, over UDP only, without the recorder, with a plant
+  that wakes once a tick (bench/floor.py);
+* the project's controller and experiment against the driver double in real time
+  (bench/bench_driver_double.py: issue 21's >= 99.9 % answered in every trial);
+* the realtime graph in three containers against the same graph on the host, one after the
+  other (bench/bench_container.py; one line saying what to run when podman or the image built
+  by ``make image-test`` is missing).
 """
 
 import argparse
@@ -135,8 +143,11 @@ def bench_controller(lines):
 def bench_graphs(realtime_runs: int, profile_seconds: float) -> dict:
     """The node-graph benchmarks; their figures (see ``graph_block``)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_container
+    import bench_driver_double
     import bench_lockstep
     import bench_realtime
+    import floor
     import pingpong
     import profile_nodes
 
@@ -147,6 +158,9 @@ def bench_graphs(realtime_runs: int, profile_seconds: float) -> dict:
     figures['normal'] = [_guarded(bench_realtime.main, [])]
     if profile_seconds:
         figures['profile'] = _guarded(profile_nodes.main, ['--seconds', str(profile_seconds)])
+    figures['floor'] = _guarded(lambda argv: floor.measure(), [])
+    figures['driver_double'] = _guarded(bench_driver_double.main, [])
+    figures['container'] = _guarded(lambda argv: bench_container.measure(), [])
     return figures
 
 
@@ -262,6 +276,22 @@ def graph_block(figures: dict) -> list[str]:
         profile = figures['profile']
         lines += ['', '### Where a tick goes (one realtime run recording)', '',
                   *([f'- {profile["error"]}'] if 'error' in profile else profile)]
+    import bench_container
+    import bench_driver_double
+    import floor
+
+    for key, module, title in (
+            ('floor', floor, "The floor of the graph's topology: its messages with no work at "
+             'all (bench/floor.py)'),
+            ('driver_double', bench_driver_double, 'The controller and the experiment against '
+             'the driver double (bench/bench_driver_double.py)'),
+            ('container', bench_container, 'Real time in containers against the host '
+             '(bench/bench_container.py)')):
+        found = figures.get(key, {'error': 'not run'})
+        if 'error' not in found:
+            found = _guarded(module.lines, found)
+        lines += ['', f'### {title}', '',
+                  *([f'- {found["error"]}'] if isinstance(found, dict) else found)]
     return lines
 
 
