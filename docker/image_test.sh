@@ -4,6 +4,13 @@
 # host network, a 2-trial design into a bind-mounted results folder, then `colcon test` inside
 # the image. Prints the build time, the image size and each node's time to "up".
 #   bash docker/image_test.sh        (as root: installs podman with apt when it is missing)
+#   bash docker/image_test.sh --broken-image
+#       the graph on a thin image FROM the tested one less the package pneu_contract: proves that
+#       a broken image fails the target (exit 1) with the container's own traceback on stderr;
+#       needs the image (make image-test), takes about 10 s, removes its image again
+#   bash docker/image_test.sh --realtime-options
+#       prints the podman run options that let a node take SCHED_FIFO here, one a line
+#       (bench/bench_container.py starts its plant and controller with them)
 # Caches outside the clone (CI runs in a fresh clone on the same machine), in PNEU_IMAGE_CACHE
 # (default /var/cache/pneu-rig): the debootstrap base's root file system and the wheelhouse of
 # requirements.lock (pip on the host: pip inside a build fails certificate checks here).
@@ -14,6 +21,7 @@ cd "$(dirname "$0")/.."
 
 CACHE=${PNEU_IMAGE_CACHE:-/var/cache/pneu-rig}
 IMAGE=localhost/pneu-rig:pypi
+BROKEN=localhost/pneu-rig:broken-$$
 BASE=localhost/bookworm-min
 PYTHON=${PYTHON:-python3.11}
 # A ROS domain of its own (conftest.py's sessions take 100-199 and 200-232 per test), UDP only
@@ -33,6 +41,9 @@ cleanup() {
     if [[ -n $ids ]]; then
         # shellcheck disable=SC2086
         podman rm -f -t 5 $ids > /dev/null 2>&1 || true
+    fi
+    if podman image exists "$BROKEN" 2>/dev/null; then
+        podman rmi -f "$BROKEN" > /dev/null 2>&1 || true
     fi
     rm -rf "$WORK"
 }
@@ -104,7 +115,8 @@ ensure_wheelhouse() {
 }
 
 build_image() {
-    local start=$SECONDS
+    local start=$SECONDS previous
+    previous=$(pm image inspect -f '{{.Id}}' "$IMAGE" 2>/dev/null || true)
     # --format docker: the OCI format has no SHELL, and the RUN steps need bash.
     pm build --format docker --file docker/Dockerfile --build-arg DEPS=pypi \
         --build-arg "PYPI_BASE=$BASE" \
@@ -112,6 +124,25 @@ build_image() {
         --ulimit nproc=32768:32768 --tag "$IMAGE" . > "$WORK/build.log" 2>&1 \
         || { tail -40 "$WORK/build.log" >&2; fail 'podman build (its output above)'; }
     BUILD_TIME=$((SECONDS - start))
+    # The image this build replaced, now untagged (1.5 GB): else every run leaves one behind.
+    if [[ -n $previous && $previous != $(pm image inspect -f '{{.Id}}' "$IMAGE") ]]; then
+        pm rmi "$previous" > /dev/null 2>&1 || true
+    fi
+}
+
+# The tested image less a package of the rig's own: the plant's import of it fails in the
+# container, as a module missing from a broken build would.
+build_broken_image() {
+    pm image exists "$IMAGE" || fail "no image $IMAGE to break: run make image-test first"
+    printf 'FROM %s\nRUN rm -r %s\n' "$IMAGE" \
+        '/ws/install/pneu_contract/lib/python3*/site-packages/pneu_contract' \
+        > "$WORK/Containerfile.broken"
+    pm build --format docker --file "$WORK/Containerfile.broken" \
+        --ulimit "nofile=$NOFILE:$NOFILE" --ulimit nproc=32768:32768 --tag "$BROKEN" "$WORK" \
+        > "$WORK/broken.log" 2>&1 \
+        || { cat "$WORK/broken.log" >&2; fail 'building the broken image'; }
+    log "broken image $BROKEN (without pneu_contract), run $RUN_ID: the graph must fail"
+    IMAGE=$BROKEN
 }
 
 # podman run on the host network with this test's label, ulimits, domain and transport.
@@ -237,28 +268,28 @@ check_graph() {
 }
 
 # SCHED_FIFO and the core reach the node: compose's plant with the real-time options, alone (in
-# the graph, the cgroup's real-time budget stalled the lockstep plant for more than 0.5 s).
+# the graph, the cgroup's real-time budget stalled the lockstep plant for more than 0.5 s). The
+# plant's log says what it got; the host's /proc says the same of the node's process (a
+# container's processes are host processes: the node is the child of the container's init).
 check_realtime() {
     realtime_options
     local -a plant
     mapfile -t plant < <(compose_command plant)
     run_node rt-plant "${REALTIME[@]}" --cpuset-cpus 1 "$IMAGE" "${plant[@]}"
     time_to rt-plant "$(date +%s)" 'plant up' > /dev/null
+    local init pid cpus policy
+    init=$(pm inspect -f '{{.State.Pid}}' "$RUN_ID-rt-plant")
+    pid=$(awk '{print $1}' "/proc/$init/task/$init/children")
+    cpus=$(awk '$1 == "Cpus_allowed_list:" {print $2}' "/proc/$pid/status")
+    policy=$(chrt -p "$pid" | awk -F': ' '/policy/ {print $2}')
     pm logs "$RUN_ID-rt-plant" > "$WORK/rt-plant.log" 2>&1
     pm rm -f -t 5 "$RUN_ID-rt-plant" > /dev/null
     grep -q 'SCHED_FIFO priority 10' "$WORK/rt-plant.log" \
         || { cat "$WORK/rt-plant.log" >&2; fail 'plant: no SCHED_FIFO in the container'; }
+    [[ $policy == SCHED_FIFO ]] || fail "plant: its process $pid has $policy, not SCHED_FIFO"
+    [[ $cpus == 1 ]] || fail "--cpuset-cpus 1 gave the plant's process $pid the cores $cpus"
     log "plant with ${REALTIME[*]} --cpuset-cpus 1:" \
-        "$(grep -m1 -o 'scheduling: .*' "$WORK/rt-plant.log")"
-}
-
-check_cpuset() {
-    local cpus
-    cpus=$(pm run --rm --label "pneu-image-test=$RUN_ID" --network none --cpuset-cpus 1 \
-        --ulimit "nofile=$NOFILE:$NOFILE" --ulimit nproc=32768:32768 "$IMAGE" \
-        python3 -c 'import os; print(sorted(os.sched_getaffinity(0)))')
-    [[ $cpus == '[1]' ]] || fail "--cpuset-cpus 1 gave the process the cores $cpus"
-    log "--cpuset-cpus 1: the node's process may run on cores $cpus"
+        "$(grep -m1 -o 'scheduling: .*' "$WORK/rt-plant.log"); its process: $policy on core $cpus"
 }
 
 # Every package's own tests as colcon runs them, less those marked slow (whole designs, the
@@ -277,16 +308,13 @@ colcon_test() {
         || fail 'colcon test in the image (above)'
 }
 
-main() {
-    mkdir -p "$CACHE"
-    NOFILE=$(ulimit -Hn)
+full() {
     ensure_engine
     ensure_base
     ensure_wheelhouse
     build_image
     log "image $IMAGE built in $BUILD_TIME s, $(pm image inspect -f '{{.Size}}' "$IMAGE" \
         | awk '{printf "%.0f MB", $1 / 1e6}')"
-    check_cpuset
     run_graph
     check_realtime
     log "time to up: plant $PLANT_UP s, controller $CONTROLLER_UP s, experiment $EXPERIMENT_UP s"
@@ -296,4 +324,27 @@ main() {
     log 'passed'
 }
 
-main
+main() {
+    mkdir -p "$CACHE"
+    NOFILE=$(ulimit -Hn)
+    case ${1:-} in
+        '') full ;;
+        --broken-image)
+            build_broken_image
+            run_graph
+            fail 'the graph ran on the broken image'
+            ;;
+        --realtime-options)
+            pm image exists "$IMAGE" || fail "no image $IMAGE: run make image-test first"
+            realtime_options >&2
+            printf '%s\n' "${REALTIME[@]}"
+            ;;
+        *)
+            echo "image_test.sh: option $1 unknown; use none, --broken-image or" \
+                '--realtime-options' >&2
+            exit 2
+            ;;
+    esac
+}
+
+main "$@"

@@ -1,11 +1,14 @@
 """The container image's build and run files, statically: the Dockerfile's two dependency stages
 and their shared stage, docker/image_test.sh (make image-test, which builds the PyPI image with
 podman and runs the graph in it for real), and docker/check_run.py (its check of the results).
-The image itself is built and run by make image-test, not here: make test needs no engine."""
+The image itself is built and run by make image-test, not here: make test needs no engine. Where
+podman and the image are there, the broken-image check runs (image_test.sh --broken-image)."""
 
 import importlib.util
+import os
 import re
 import shutil
+import signal
 import subprocess
 from pathlib import Path
 
@@ -127,3 +130,82 @@ def test_check_run_names_what_is_missing(tmp_path, rows, expected):
     assert len(found) == len(expected)
     for problem, text in zip(found, expected, strict=True):
         assert text in problem
+
+
+IMAGE = 'localhost/pneu-rig:pypi'
+
+
+def _podman(*args) -> subprocess.CompletedProcess:
+    return subprocess.run(['podman', '--runtime', 'runc', *args], capture_output=True, text=True,
+                          timeout=60)
+
+
+def _image_cached() -> bool:
+    return shutil.which('podman') is not None and _podman('image', 'exists', IMAGE).returncode == 0
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _image_cached(), reason=f'needs podman and the image {IMAGE} (make '
+                    'image-test builds it)')
+def test_a_broken_image_fails_with_the_container_s_own_error():
+    """The graph on the image less a package of the rig's own: exit 1, the plant's traceback
+    from the container on stderr, and neither the broken image nor a container left behind.
+    About 10 s with the image cached."""
+    with subprocess.Popen(['bash', str(DOCKER / 'image_test.sh'), '--broken-image'],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          start_new_session=True) as process:
+        try:
+            out, err = process.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGTERM)  # the script's trap removes what it made
+            out, err = process.communicate(timeout=60)
+            pytest.fail(f'image_test.sh --broken-image took over 120 s:\n{out}\n{err}')
+    assert process.returncode == 1, out + err
+    assert "ModuleNotFoundError: No module named 'pneu_contract'" in err
+    assert '/ws/install/pneu_plant/lib/pneu_plant/plant' in err  # the container's own traceback
+    assert "image-test: FAILED: plant exited before 'plant up'" in err
+    image, run = re.search(r'broken image (\S+) .*, run (\S+):', out).groups()
+    assert _podman('image', 'exists', image).returncode == 1, f'{image} left behind'
+    left = _podman('ps', '-aq', '--filter', f'label=pneu-image-test={run}').stdout.split()
+    assert not left, f'containers left behind: {left}'
+
+
+def _bench_container():
+    spec = importlib.util.spec_from_file_location('bench_container',
+                                                  ROOT / 'bench' / 'bench_container.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _run(**changes) -> dict:
+    run = {'status': 0, 'trials': 2, 'ok': 2, 'policies': {'plant': 'SCHED_FIFO'},
+           'loop': {'answered': 0.9991, 'latency_p99_ms': 1.25, 'period_error_p99_ms': 0.5,
+                    'skipped': 3},
+           'cpu': {'plant': 400.0, 'controller': 260.0, 'experiment': 150.0, 'total': 810.0},
+           'reported': {'plant': 430.0, 'controller': float('nan')}}
+    return {**run, **changes}
+
+
+@pytest.mark.parametrize('figures, expected', [
+    ({'skip': 'no image localhost/pneu-rig:pypi'},
+     ['- not measured: no image localhost/pneu-rig:pypi (`make image-test` installs podman '
+      'and builds localhost/pneu-rig:pypi)']),
+    ({'trials': 2, 'duration': 3.0, 'wall': 80.0, 'load_before': '1', 'load_after': '2',
+      'container': _run(options='--cap-add SYS_NICE', plant_log_fifo=True), 'host': _run()},
+     ['| 3 containers | 2/2 ok | SCHED_FIFO (log: SCHED_FIFO 10) | 99.910 % | 1.250 ms '
+      '| 0.500 ms | 3 | 400 us | 260 us | 150 us | 430 us / - |',
+      '| host | 2/2 ok | SCHED_FIFO | 99.910 % | 1.250 ms | 0.500 ms | 3 | 400 us | 260 us '
+      '| 150 us | 430 us / - |']),
+    ({'trials': 2, 'duration': 3.0, 'wall': 80.0, 'load_before': '1', 'load_after': '2',
+      'container': {'error': 'RuntimeError: the plant did not start'}, 'host': _run()},
+     ['| 3 containers | failed: RuntimeError: the plant did not start |']),
+], ids=['skipped', 'both-runs', 'container-failed'])
+def test_bench_container_lines(figures, expected):
+    """bench/bench_container.py's page lines: one line saying what to run when skipped, else
+    a row per run (exact text)."""
+    found = _bench_container().lines(figures)
+    if 'skip' in figures:
+        assert found == expected
+    for line in expected:
+        assert any(row.startswith(line) for row in found), (line, found)
