@@ -118,16 +118,25 @@ class _Containers:
     def start(self, name: str, arguments: list) -> tuple[str, int]:
         """Start a container; return (its name, the host pid of its node process)."""
         full = f'{self.label.replace("=", "-")}-{name}'
-        subprocess.run([*PODMAN, 'run', '--detach', '--name', full, *self.common, *arguments],
-                       check=True, capture_output=True, timeout=60)
-        init = int(subprocess.run([*PODMAN, 'inspect', '-f', '{{.State.Pid}}', full],
-                                  check=True, capture_output=True, text=True).stdout)
+        started = subprocess.run([*PODMAN, 'run', '--detach', '--name', full, *self.common,
+                                  *arguments], capture_output=True, text=True, timeout=60)
+        if started.returncode:
+            raise RuntimeError(f'podman run {name}: {started.stderr.strip()[-1000:]}')
+        init = subprocess.run([*PODMAN, 'inspect', '-f', '{{.State.Pid}}', full],
+                              capture_output=True, text=True, timeout=60).stdout.strip()
         # The node is the only child of the container's init (--init; ros2 run execs it).
         children = Path(f'/proc/{init}/task/{init}/children')
         deadline = time.monotonic() + 10.0
-        while not children.read_text().split() and time.monotonic() < deadline:
+        while time.monotonic() < deadline:
+            try:
+                found = children.read_text().split()
+            except OSError:  # init gone: the container exited
+                found = []
+            if found:
+                return full, int(found[0])
             time.sleep(0.05)
-        return full, int(children.read_text().split()[0])
+        raise RuntimeError(f'{name}: no node process in its container within 10 s: '
+                           f'{self.log(full)[-1000:]}')
 
     def log(self, full: str) -> str:
         # podman logs writes what the container wrote to stderr (the node's log) to stderr.
@@ -246,7 +255,7 @@ def measure(trials: int = 2, duration: float = 3.0) -> dict:
     for where, run in (('container', _in_containers), ('host', _on_host)):
         try:
             figures[where] = run(design, duration, folder)
-        except (RuntimeError, OSError, subprocess.SubprocessError) as error:
+        except Exception as error:  # a failed run is a result to report; the other still runs
             figures[where] = {'error': f'{type(error).__name__}: {error}'}
     figures.update(wall=time.monotonic() - started, load_after=load())
     return figures

@@ -95,16 +95,18 @@ def follow(experiment, nodes: dict, timeout: float) -> tuple[dict, dict, float]:
     process's scheduling policy; (CPU [s] spent by each node, policies, wall time [s])."""
     start = time.monotonic()
     first = {role: process_cpu(process.pid) for role, process in nodes.items()}
-    last, policies = dict(first), {}
+    last, policies, sampled = dict(first), {}, start
     everyone = {**nodes, 'experiment': experiment}
     while experiment.poll() is None:
         if time.monotonic() - start > timeout:
             raise RuntimeError(f'the experiment did not end within {timeout:g} s')
-        last = {role: process_cpu(process.pid) for role, process in nodes.items()}
+        # the wall time of the last sample: the CPU is divided by the time it was spent in
+        last, sampled = {role: process_cpu(process.pid) for role, process in nodes.items()}, \
+            time.monotonic()
         policies.update((role, scheduling_policy(process.pid))
                         for role, process in everyone.items() if process.poll() is None)
         time.sleep(POLL)
-    return {role: last[role] - first[role] for role in nodes}, policies, time.monotonic() - start
+    return {role: last[role] - first[role] for role in nodes}, policies, sampled - start
 
 
 def trial_rows(path: Path) -> list[dict]:
@@ -275,5 +277,5 @@ if __name__ == '__main__':
     try:
         main()
     except RuntimeError as error:
-        sys.exit(f'bench_driver_double: {error}')
+        sys.exit(f'bench_driver_double: {error}')  # one line, exit status 1
     sys.exit(ExitStatus.OK)

@@ -39,29 +39,29 @@ def scheduling_policy(pid: int) -> str:
 
 def cpu_per_tick(statuses) -> dict:
     """Each sampled process's CPU time per tick [us] over the ticking periods of ``statuses``
-    (the plant's periodic statuses, each with its CPU sample as the fifth item).
+    (the plant's periodic statuses, each with its CPU sample as the fifth item). A process
+    counts the ticks of the periods it was sampled at both ends of only: one started later or
+    gone earlier (the experiment) is not diluted by periods it was not there for.
 
     Returns
     -------
     dict
         role -> CPU per tick [us], and ``'total'`` (their sum); empty without a ticking period.
     """
-    cpu, ticks = {}, 0
+    cpu, ticks = {}, {}
     for before, after in zip(statuses, statuses[1:], strict=False):
         published = int(float(after[3].get('states published', 0)))
         if (published < MIN_TICKS or before[3].get('lifecycle state') != 'active'
                 or after[3].get('lifecycle state') != 'active'):
             continue
-        spent = {role: after[4][role] - before[4][role]
-                 for role in after[4] if role in before[4]}
-        if any(value != value for value in spent.values()):  # a process gone: not comparable
-            continue
-        ticks += published
-        for role, seconds in spent.items():
-            cpu[role] = cpu.get(role, 0.0) + seconds
+        for role in after[4]:
+            spent = after[4][role] - before[4].get(role, float('nan'))
+            if spent == spent:  # NaN: not sampled at both ends, or gone
+                cpu[role] = cpu.get(role, 0.0) + spent
+                ticks[role] = ticks.get(role, 0) + published
     if not ticks:
         return {}
-    result = {role: seconds / ticks * 1e6 for role, seconds in cpu.items()}
+    result = {role: seconds / ticks[role] * 1e6 for role, seconds in cpu.items()}
     result['total'] = sum(result.values())
     return result
 

@@ -158,20 +158,23 @@ def bench_graphs(realtime_runs: int, profile_seconds: float) -> dict:
     figures['normal'] = [_guarded(bench_realtime.main, [])]
     if profile_seconds:
         figures['profile'] = _guarded(profile_nodes.main, ['--seconds', str(profile_seconds)])
-    figures['floor'] = _guarded(lambda argv: floor.measure(), [])
+    figures['floor'] = _guarded(lambda argv: floor.measure(), [], 'floor')
     figures['driver_double'] = _guarded(bench_driver_double.main, [])
-    figures['container'] = _guarded(lambda argv: bench_container.measure(), [])
+    figures['container'] = _guarded(lambda argv: bench_container.measure(), [],
+                                   'bench_container')
     return figures
 
 
-def _guarded(benchmark, argv):
-    """``benchmark(argv)``'s figures, or {'error': why} if it failed: the page then says so,
-    and the other benchmarks still run."""
+def _guarded(benchmark, argv, name: str = ''):
+    """``benchmark(argv)``'s figures, or {'error': why} if it failed (``name``: the script it
+    names, default the function's module): the page then says so, and the other benchmarks
+    still run."""
+    name = name or benchmark.__module__
     try:
         return benchmark(argv)
     except (SystemExit, Exception) as error:  # a failed graph is a result to report
-        print(f'{benchmark.__module__} failed: {error}', flush=True)
-        return {'error': f'{benchmark.__module__} failed: {error}'}
+        print(f'{name} failed: {error}', flush=True)
+        return {'error': f'{name} failed: {error}'}
 
 
 def conditions() -> str:
@@ -289,7 +292,7 @@ def graph_block(figures: dict) -> list[str]:
              '(bench/bench_container.py)')):
         found = figures.get(key, {'error': 'not run'})
         if 'error' not in found:
-            found = _guarded(module.lines, found)
+            found = _guarded(module.lines, found, module.__name__)
         lines += ['', f'### {title}', '',
                   *([f'- {found["error"]}'] if isinstance(found, dict) else found)]
     return lines

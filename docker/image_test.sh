@@ -236,7 +236,9 @@ run_graph() {
         -p design:=/results/design.csv -p "duration:=$DURATION" -p analyze:=false
     EXPERIMENT_UP=$(time_to experiment "$t0" 'experiment up')
     local status
-    status=$(pm wait "$RUN_ID-experiment")
+    # A bound on the wait: a hung experiment fails the test, never hangs CI (2 trials take
+    # well under a minute).
+    status=$(timeout 600 podman --runtime runc wait "$RUN_ID-experiment" || echo 'nothing: still running after 600 s')
     for node in plant controller experiment; do
         pm logs "$RUN_ID-$node" > "$WORK/$node.log" 2>&1
     done
@@ -278,10 +280,14 @@ check_realtime() {
     run_node rt-plant "${REALTIME[@]}" --cpuset-cpus 1 "$IMAGE" "${plant[@]}"
     time_to rt-plant "$(date +%s)" 'plant up' > /dev/null
     local init pid cpus policy
-    init=$(pm inspect -f '{{.State.Pid}}' "$RUN_ID-rt-plant")
-    pid=$(awk '{print $1}' "/proc/$init/task/$init/children")
-    cpus=$(awk '$1 == "Cpus_allowed_list:" {print $2}' "/proc/$pid/status")
-    policy=$(chrt -p "$pid" | awk -F': ' '/policy/ {print $2}')
+    init=$(pm inspect -f '{{.State.Pid}}' "$RUN_ID-rt-plant" || true)
+    pid=$(awk '{print $1}' "/proc/$init/task/$init/children" 2> /dev/null || true)
+    if [[ -z $pid || ! -d /proc/$pid ]]; then
+        pm logs "$RUN_ID-rt-plant" >&2 || true
+        fail 'plant: no node process in its container (its log above)'
+    fi
+    cpus=$(awk '$1 == "Cpus_allowed_list:" {print $2}' "/proc/$pid/status" || true)
+    policy=$(chrt -p "$pid" 2> /dev/null | awk -F': ' '/policy/ {print $2}' || true)
     pm logs "$RUN_ID-rt-plant" > "$WORK/rt-plant.log" 2>&1
     pm rm -f -t 5 "$RUN_ID-rt-plant" > /dev/null
     grep -q 'SCHED_FIFO priority 10' "$WORK/rt-plant.log" \

@@ -141,7 +141,14 @@ def _podman(*args) -> subprocess.CompletedProcess:
 
 
 def _image_cached() -> bool:
-    return shutil.which('podman') is not None and _podman('image', 'exists', IMAGE).returncode == 0
+    """podman is here and has the image (a podman that does not answer, e.g. waiting for its
+    storage lock while another build runs, counts as not: the test is skipped, not an error)."""
+    if shutil.which('podman') is None:
+        return False
+    try:
+        return _podman('image', 'exists', IMAGE).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
 
 
 @pytest.mark.slow
@@ -158,7 +165,11 @@ def test_a_broken_image_fails_with_the_container_s_own_error():
             out, err = process.communicate(timeout=120)
         except subprocess.TimeoutExpired:
             os.killpg(process.pid, signal.SIGTERM)  # the script's trap removes what it made
-            out, err = process.communicate(timeout=60)
+            try:
+                out, err = process.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                out, err = process.communicate()
             pytest.fail(f'image_test.sh --broken-image took over 120 s:\n{out}\n{err}')
     assert process.returncode == 1, out + err
     assert "ModuleNotFoundError: No module named 'pneu_contract'" in err

@@ -1,0 +1,66 @@
+"""The benchmarks' own arithmetic and page assembly (bench/ is run by hand, by `make bench`;
+its measurements are not tests, but how it turns samples into figures and figures into the
+page is)."""
+
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parent.parent / 'bench'
+sys.path.insert(0, str(BENCH))
+
+import cpu  # noqa: E402
+import run_all  # noqa: E402
+
+ACTIVE = {'states published': 1000, 'lifecycle state': 'active'}
+NAN = math.nan
+
+
+def _status(samples, diagnostics=ACTIVE):
+    """A plant status as bench_lockstep.Diagnostics keeps it: its fourth item the values, its
+    fifth the CPU samples [s] of the registered processes."""
+    return (None, None, None, dict(diagnostics), samples)
+
+
+@pytest.mark.parametrize('statuses, expected', [
+    ([_status({'plant': 0.0}), _status({'plant': 0.4}), _status({'plant': 0.8})],
+     {'plant': 400.0}),
+    # the experiment registered one period late and gone before the last: its CPU over its own
+    # period's ticks, not diluted by the periods it was not sampled in
+    ([_status({'plant': 0.0}), _status({'plant': 0.4, 'experiment': 1.0}),
+      _status({'plant': 0.8, 'experiment': 1.25}), _status({'plant': 1.2, 'experiment': NAN})],
+     {'plant': 400.0, 'experiment': 250.0}),
+    # a period in which the plant did not tick throughout does not count
+    ([_status({'plant': 0.0}), _status({'plant': 0.9}, {'states published': 10,
+                                                        'lifecycle state': 'active'}),
+      _status({'plant': 1.3})], {'plant': 400.0}),
+    ([_status({'plant': 0.0})], {}),
+], ids=['one-process', 'late-and-gone-process', 'idle-period', 'no-period'])
+def test_cpu_per_tick_counts_each_process_over_its_own_periods(statuses, expected):
+    """CPU per tick [us] within 1e-9 us; the total is the sum of the processes'."""
+    found = cpu.cpu_per_tick(statuses)
+    if not expected:
+        assert found == {}
+        return
+    assert found.pop('total') == pytest.approx(sum(expected.values()), abs=1e-9)
+    assert found == pytest.approx(expected, abs=1e-9)
+
+
+def test_a_failed_benchmark_is_one_line_on_the_page_and_the_others_still_render(monkeypatch):
+    """A benchmark that failed, and one whose lines raise, each become one line naming it."""
+    import floor
+
+    def broken(figures):
+        raise KeyError('policies')
+
+    monkeypatch.setattr(floor, 'lines', broken)
+    figures = {'pingpong': {}, 'pingpong_load': '1.00', 'lockstep': {'error': 'lockstep failed'},
+               'fifo': [], 'normal': [], 'floor': {'forms': {}},
+               'driver_double': {'error': 'bench_driver_double failed: no double'},
+               'container': {'skip': 'no podman here'}}
+    page = '\n'.join(run_all.graph_block(figures))
+    assert "- floor failed: 'policies'" in page
+    assert '- bench_driver_double failed: no double' in page
+    assert '- not measured: no podman here' in page
