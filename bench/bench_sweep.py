@@ -6,17 +6,21 @@ The first N samples of issue 19's study (src/pneu_offline/config/sweep_issue19.y
 27-trial design per sample, 8 s per trial) are run three ways on this machine:
 
 1. a plain loop in this process: ``evaluate.evaluate`` on each sample, no engine, no Dask,
-   nothing written (timed before and after the Dask runs; their mean is the reference, so a
-   change of the machine's load during the run weighs on both sides alike);
-2. ``engine.run`` on a ``LocalCluster`` of 1 worker, then of 2 workers (single-threaded
-   processes, as the sweep starts them): chunks as tasks, Parquet parts written by the client.
+   nothing written (timed before, between and after the Dask runs; each Dask run's reference
+   is the mean of the plain loops either side of it, so a change of the machine's load weighs
+   on both sides alike; a burst of another program's work during one run still does not:
+   the load averages at the start and the end show it);
+2. ``engine.run`` on a LocalCluster of 1 worker, then of 2 workers, started as the sweep starts
+   it (``engine.local_cluster``: single-threaded processes, Dask's periodic wake-ups and
+   memory trimming turned down): chunks as tasks, Parquet parts written by the client.
 
 The cluster is started and its workers' kernels loaded (a 2-sample sweep) before the clock
 starts: a sweep pays that once (a few seconds), not per sample. The overhead is the 1-worker
-sweep's time over the plain loop's, minus 1 (target <= 10 %); it includes what the engine pays
-once per run (connecting, sending the shared inputs, writing and reading the Parquet parts), so
-it shrinks with the samples. The extrapolation to N cores
-multiplies the 2-worker rate per core by N: a linear model, not a measurement.
+sweep's time over the plain loop's, minus 1 (target <= 10 %). It is split in two: per sample,
+the time the worker's tasks computed (the scheduler's task stream) over the plain loop's; once
+per run, the rest of the sweep's time (connecting, sending the shared inputs, the gaps between
+tasks, reading the dataset), which shrinks against the samples as they grow. The extrapolation
+to N cores multiplies the 2-worker rate per core by N: a linear model, not a measurement.
 ``measure`` returns the figures, ``lines`` renders them (bench/run_all.py writes them into
 docs/benchmarks.md).
 """
@@ -25,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import logging
 import os
 import sys
 import tempfile
@@ -49,19 +52,28 @@ def _plain_loop(ctx) -> float:
     return time.perf_counter() - start
 
 
-def _on_cluster(ctx, warm, workers: int, chunk_size: int) -> float:
-    """Seconds of ``engine.run`` for ``ctx.spec`` on a warmed ``LocalCluster`` of ``workers``."""
-    from distributed import LocalCluster
+def _on_cluster(ctx, warm, workers: int, chunk_size: int) -> tuple[float, float]:
+    """Seconds of ``engine.run`` for ``ctx.spec`` on a warmed ``engine.local_cluster`` of
+    ``workers``, and the seconds its tasks computed on the workers (the scheduler's task
+    stream: each chunk's ``evaluate_chunk`` call, summed)."""
+    from distributed import Client
 
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
-            tempfile.TemporaryDirectory() as folder, open(os.devnull, 'w') as quiet:
+    with engine.local_cluster(workers) as cluster, tempfile.TemporaryDirectory() as folder, \
+            open(os.devnull, 'w') as quiet:
         engine.run(warm, Path(folder) / 'warm', scheduler=cluster.scheduler_address,
                    stream=quiet)
+        with Client(cluster) as client:
+            client.get_task_stream()  # the scheduler records its task stream from now on
         start = time.perf_counter()
         engine.run(ctx, Path(folder) / 'sweep', scheduler=cluster.scheduler_address,
                    chunk_size=chunk_size, stream=quiet)
-        return time.perf_counter() - start
+        seconds = time.perf_counter() - start
+        with Client(cluster) as client:
+            stream = client.get_task_stream()
+    computing = sum(span['stop'] - span['start'] for task in stream
+                    if str(task['key']).startswith('sweep-')
+                    for span in task['startstops'] if span['action'] == 'compute')
+    return seconds, computing
 
 
 def measure(samples: int = 32, chunk_size: int = 4) -> dict:
@@ -77,10 +89,14 @@ def measure(samples: int = 32, chunk_size: int = 4) -> dict:
     Returns
     -------
     dict
-        ``samples``, ``chunk_size``, ``load`` (load averages, 1/5/15 min, at the start),
-        ``plain`` (samples/s of the plain loop, the mean of its two runs), ``workers`` {1: ..,
-        2: ..} (samples/s), ``overhead_pct`` and ``overhead_2_pct`` [%] (1 and 2 workers
-        against the plain loop, whose compiled closed loop runs on every core too),
+        ``samples``, ``chunk_size``, ``load`` and ``load_end`` (load averages, 1/5/15 min, at
+        the start and the end), ``plain`` (samples/s of the plain loop, over its three runs),
+        ``workers`` {1: .., 2: ..} (samples/s), ``overhead_pct`` and ``overhead_2_pct`` [%]
+        (1 and 2 workers against the plain loops before and after each, whose compiled closed
+        loop runs on every core too),
+        ``per_sample_overhead_pct`` [%] (the 1-worker tasks' compute time against the plain
+        loop), ``once_per_run`` [s] (the rest of the 1-worker run: connecting, loading the
+        kernels, sending the shared inputs, the gaps between tasks, reading the dataset),
         ``efficiency`` (2-worker rate over twice the 1-worker rate [1]) and ``extrapolated``
         {cores: {designs: hours [h]}} at the 2-worker rate per core (a linear model).
     """
@@ -89,15 +105,21 @@ def measure(samples: int = 32, chunk_size: int = 4) -> dict:
     ctx = evaluate.context(dataclasses.replace(base, samples=samples))
     warm = evaluate.context(dataclasses.replace(base, samples=2))
     evaluate.evaluate(ctx, 0, ctx.spec.values(ctx.spec.unit_draws()[0]))  # kernels loaded
-    before = _plain_loop(ctx)
-    seconds = {workers: _on_cluster(ctx, warm, workers, chunk_size) for workers in (1, 2)}
-    plain = (before + _plain_loop(ctx)) / 2.0
+    plains, runs = [_plain_loop(ctx)], {}
+    for workers in (1, 2):  # each sweep between two plain loops, its reference their mean
+        runs[workers] = _on_cluster(ctx, warm, workers, chunk_size)
+        plains.append(_plain_loop(ctx))
+    reference = {1: (plains[0] + plains[1]) / 2.0, 2: (plains[1] + plains[2]) / 2.0}
+    seconds = {workers: run[0] for workers, run in runs.items()}
     rates = {workers: samples / value for workers, value in seconds.items()}
     per_core = rates[2] / 2.0
     return {'samples': samples, 'chunk_size': chunk_size, 'load': load,
-            'plain': samples / plain, 'workers': rates,
-            'overhead_pct': 100.0 * (seconds[1] / plain - 1.0),
-            'overhead_2_pct': 100.0 * (seconds[2] / plain - 1.0),
+            'load_end': ' '.join(f'{value:.2f}' for value in os.getloadavg()),
+            'plain': samples * len(plains) / sum(plains), 'workers': rates,
+            'overhead_pct': 100.0 * (seconds[1] / reference[1] - 1.0),
+            'per_sample_overhead_pct': 100.0 * (runs[1][1] / reference[1] - 1.0),
+            'once_per_run': seconds[1] - runs[1][1],
+            'overhead_2_pct': 100.0 * (seconds[2] / reference[2] - 1.0),
             'efficiency': rates[2] / (2.0 * rates[1]),
             'extrapolated': {cores: {designs: designs / (per_core * cores) / 3600.0
                                      for designs in DESIGNS} for cores in CORES}}
@@ -119,13 +141,17 @@ def lines(figures: dict) -> list[str]:
     rates = figures['workers']
     found = [f'{figures["samples"]} samples of issue 19\'s study (each the 27-trial design, 8 s '
              f'per trial; {figures["chunk_size"]} samples per task), load at the start '
-             f'{figures["load"]}:', '',
+             f'{figures["load"]}, at the end {figures["load_end"]}:', '',
              '| run | samples/s |', '| --- | --- |',
              f'| plain loop, one process (no Dask) | {figures["plain"]:.2f} |',
              f'| sweep, LocalCluster of 1 worker | {rates[1]:.2f} |',
              f'| sweep, LocalCluster of 2 workers | {rates[2]:.2f} |', '',
              f'Overhead of the sweep on 1 worker against the plain loop, with the engine\'s '
-             f'once-per-run costs: {figures["overhead_pct"]:+.1f} % (target <= 10 %); on 2 '
+             f'once-per-run costs: {figures["overhead_pct"]:+.1f} % (target <= 10 %): '
+             f'{figures["per_sample_overhead_pct"]:+.1f} % per sample (the worker\'s compute '
+             f'time, from the task stream) and {figures["once_per_run"]:.2f} s once per run '
+             f'(the rest: connecting, sending the shared inputs, the gaps between tasks, '
+             f'reading the dataset); on 2 '
              f'workers: {figures["overhead_2_pct"]:+.1f} % (the plain loop\'s compiled closed '
              f'loop runs its trials on every core too). 2 workers: {figures["efficiency"]:.2f} '
              'of twice the 1-worker rate.', '',

@@ -1,7 +1,8 @@
 # Issue 19's study, part 2: which unknown decides each verdict, with total indices too. The
 # same unknowns as sweep_issue19.yaml, drawn as Saltelli's sample of base N = 128: N (k + 2) =
-# 1,408 designs for the k = 9 unknowns, each the whole 27-trial design. Run it (not yet in
-# docs/sweep-report/; docs/benchmarks.md gives this machine's samples/s):
+# 1,408 designs for the k = 9 unknowns, each the whole 27-trial design. Its report is
+# docs/sweep-report/sobol/ (set beside the random study in docs/sweep-report/README.md), run on
+# this machine with 2 workers by (docs/benchmarks.md gives this machine's samples/s):
 #   nice -n 15 ros2 run pneu_offline sweep \
 #       --spec src/pneu_offline/config/sweep_issue19_sobol.yaml \
 #       --out docs/sweep-report/sobol --workers 2 --chunk-size 25

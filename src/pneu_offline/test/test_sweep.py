@@ -171,6 +171,43 @@ def test_two_dask_workers_give_the_dataset_of_one_process_bit_for_bit(ctx, in_pr
     assert len(list((tmp_path / engine.PARTS).glob('part-*.parquet'))) == 2
 
 
+def test_the_cli_runs_on_an_existing_cluster_given_its_address(ctx, in_process, tmp_path):
+    """``--scheduler`` with the address of a cluster the sweep did not start (a LocalCluster
+    standing in for a remote one): its scheduler ran the chunks, the dataset is the one of a
+    single process, and the cluster outlives the sweep."""
+    from distributed import Client
+
+    _, expected = in_process
+    out = tmp_path / 'out'
+    # engine's, not Dask's defaults: a default Nanny leaves MALLOC_TRIM_THRESHOLD_ in this
+    # process's environment, which every later cluster of it would inherit
+    with engine.local_cluster(1) as cluster:
+        status = cli.main(['--spec', write_spec(tmp_path, BASE), '--out', str(out),
+                           '--scheduler', cluster.scheduler_address, '--chunk-size', '3'])
+        with Client(cluster.scheduler_address) as client:
+            assert len(client.scheduler_info()['workers']) == 1
+            ran = client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
+    assert status == 0 and 'sweep' in ran
+    pd.testing.assert_frame_equal(engine.read_dataset(out), expected, check_exact=True)
+
+
+def _quiet(dask_worker):
+    return (os.environ.get('MALLOC_TRIM_THRESHOLD_'),
+            {name: dask_worker.periodic_callbacks[name].callback_time
+             for name in ('tick', 'memory_monitor', 'profile')
+             if name in dask_worker.periodic_callbacks})
+
+
+def test_the_sweeps_own_cluster_starts_without_dasks_frequent_wake_ups():
+    """``engine.local_cluster``'s workers: no ``MALLOC_TRIM_THRESHOLD_``, no profiler, 1 s
+    ticks and memory monitor (Dask's defaults: 65536, 10 ms, 20 ms, 100 ms)."""
+    from distributed import Client
+
+    with engine.local_cluster(1) as cluster, Client(cluster) as client:
+        assert list(client.run(_quiet).values()) == [(None, {'tick': 1000, 'memory_monitor':
+                                                             1000})]
+
+
 def test_a_rerun_runs_only_the_missing_samples(ctx, in_process, tmp_path, monkeypatch):
     source, expected = in_process
     parts = sorted((source / engine.PARTS).glob('part-*.parquet'))
@@ -270,3 +307,30 @@ def test_first_order_indices_of_a_random_sample_name_the_unknown_that_decides():
     assert entry['decides'] == 'coulomb_friction' and entry['clear'] and entry['n'] == 1000
     assert entry['S1']['coulomb_friction'] == pytest.approx(1.0, abs=0.1)
     assert abs(entry['S1']['error_gain']) < 0.1 and abs(entry['S1']['initial_state']) < 0.1
+
+
+def test_a_response_some_sobol_samples_lack_gets_first_order_indices_from_the_others():
+    """A synthetic Saltelli dataset: %C of Ps on OS set by the first unknown, missing where the
+    third is below 0.25 (as when no trial overshoots) or the plant is invalid. No total indices
+    (Saltelli's estimator needs every row), and the given-data first-order index of the first
+    unknown, from the rows that have a value, near 1 (tolerance 0.1, as above)."""
+    drawn = spec.parse({**BASE, 'method': 'sobol', 'samples': 256}, Path('.'))
+    unit = drawn.unit_draws()
+    names = ['m', 'Ps', 'd']
+    table = pd.DataFrame({'sample': np.arange(len(unit)), 'error': '',
+                          **{f'C_{r}_{f}': 100.0 * unit[:, 0] for r in RESPONSES for f in names}})
+    table.loc[:4, 'error'] = 'coulomb_friction must not exceed breakaway_force'
+    lacking = (unit[:, 2] < 0.25) | (table['error'] != '').to_numpy()
+    table.loc[lacking, 'C_OS_Ps'] = np.nan
+    found = summary.sobol_indices(table, drawn, names)
+    entry = found['OS']
+    assert 'ST' not in entry and entry['n'] == len(unit) - lacking.sum()
+    assert entry['why_no_total'].startswith(f'{lacking.sum()} samples have no C_OS_Ps: 5 invalid')
+    assert entry['decides'] == 'coulomb_friction' and entry['clear']
+    assert entry['S1']['coulomb_friction'] == pytest.approx(1.0, abs=0.1)
+    assert 'ST' in found['Ts']  # the responses every sample has keep Saltelli's estimate
+    page = summary.markdown({**summary.summarize(table.assign(
+        **{f'holds_{c}': pd.array([True] * len(table), dtype='boolean')
+           for c in evaluate.CONCLUSIONS}, settled=27, Ts_mean=1.0, Ts_max=1.0, OS_max=1.0,
+        fmax_median_dev=0.1, fmax_max_dev=0.1), drawn, names)}, names)
+    assert 'OS: coulomb_friction (first order only)' in page and 'no total indices' in page

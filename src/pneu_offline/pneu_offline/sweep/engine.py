@@ -30,6 +30,15 @@ from pneu_runtime.results_lock import ResultsLock
 PARTS = 'samples'
 SPEC_FILE = 'spec.json'
 DEFAULT_CHUNK = 8  # samples per task: 2-8 s of work here, so scheduling costs far under 5 %
+# Dask's defaults, made for many short tasks, cost a sample 7-21 % here (docs/sweep.md): the
+# 20 ms ticks of every event loop, the worker's 10 ms profiler and 100 ms memory monitor wake
+# its event loop, which takes the GIL from the task (~360 thread switches a sample), and
+# MALLOC_TRIM_THRESHOLD_ makes glibc map fresh pages for every trajectory array (~1,500 page
+# faults a sample). The sweep's own LocalCluster starts without them.
+QUIET_DASK = {'distributed.admin.tick.interval': '1s',
+              'distributed.worker.profile.enabled': False,
+              'distributed.worker.memory.monitor-interval': '1s',
+              'distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_': None}
 
 
 class FolderError(ValueError):
@@ -223,9 +232,33 @@ def numba_threads(client) -> dict:
 
 
 @contextlib.contextmanager
+def local_cluster(workers: int | None):
+    """A new ``LocalCluster`` of ``workers`` single-threaded processes under ``QUIET_DASK``,
+    closed on exit.
+
+    Parameters
+    ----------
+    workers : int or None
+        Its processes (None or 0: one per core).
+
+    Yields
+    ------
+    distributed.LocalCluster
+        The cluster, running for the ``with`` block.
+    """
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(QUIET_DASK), LocalCluster(
+            n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+            dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+        yield cluster
+
+
+@contextlib.contextmanager
 def client_for(workers: int | None, scheduler: str | None):
-    """A Dask client: of the cluster at ``scheduler``, or of a new ``LocalCluster`` of
-    ``workers`` single-threaded processes (default: one per core), closed on exit.
+    """A Dask client: of the cluster at ``scheduler``, or of a new ``local_cluster`` of
+    ``workers`` processes, closed on exit.
 
     Parameters
     ----------
@@ -240,15 +273,13 @@ def client_for(workers: int | None, scheduler: str | None):
     distributed.Client
         The client, open for the ``with`` block.
     """
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler:
         with Client(scheduler, timeout='30s') as client:
             yield client
         return
-    with LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                      processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    with local_cluster(workers) as cluster, Client(cluster) as client:
         yield client
 
 

@@ -100,19 +100,21 @@ def sobol_indices(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     dict
         {response: entry}: ``output`` (the column, ``C_<response>_<factor>`` [%]), ``S1``,
         ``S1_conf``, ``ST``, ``ST_conf`` ({unknown: index [1]}), ``decides`` (the unknown
-        of the largest total index) and ``clear`` (``_lead``). A response with a missing value
-        in any sample has ``output`` and ``why_none`` (the reason) instead: the Saltelli
-        estimator needs every row.
+        of the largest total index) and ``clear`` (``_lead``). Saltelli's estimator needs every
+        row: a response that some samples lack gets ``given_data``'s entry from the rows that
+        have it (first-order indices only) and ``why_no_total`` (how many lack it and why).
     """
     from SALib.analyze import sobol  # late: only a Sobol study needs it
 
     found = {}
     for response, column, values in _dominant_outputs(table, factor_names):
-        missing = int((~np.isfinite(values)).sum())
-        if missing:
-            found[response] = {'output': column,
-                               'why_none': f'{missing} samples have no {column} (invalid plant '
-                                           'or too few settled trials)'}
+        lacking = ~np.isfinite(values)
+        if lacking.any():
+            invalid = int((lacking & (table['error'] != '').to_numpy()).sum())
+            found[response] = {**given_data(table, spec, column, values), 'why_no_total': (
+                f'{int(lacking.sum())} samples have no {column}: {invalid} invalid plants, the '
+                f'others no ANOVA of {response} (the same {response} in every settled trial, '
+                'e.g. no overshoot, or too few settled trials)')}
             continue
         result = sobol.analyze(spec.salib_problem(), values, calc_second_order=False,
                                seed=spec.seed)
@@ -127,9 +129,8 @@ def sobol_indices(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
 
 def first_order_indices(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     """First-order indices of each unknown on the named factor's %C of each response, estimated
-    from an independent (``random``) sample as it is: the share of the output's variance that
-    each unknown's classes explain (SALib's given-data estimator, ``delta.analyze`` with
-    ``method='sobol'``), with bootstrap 95 % half widths. Total indices need a Saltelli sample.
+    from an independent (``random``) sample as it is (``given_data``). Total indices need a
+    Saltelli sample.
 
     Parameters
     ----------
@@ -143,30 +144,50 @@ def first_order_indices(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     Returns
     -------
     dict
-        {response: entry}: ``output`` (the column, ``C_<response>_<factor>`` [%]), ``n`` (the
-        samples with a value), ``S1`` and ``S1_conf`` ({unknown: index [1]}), ``decides``
-        (the unknown of the largest S1) and ``clear`` (``_lead``); with fewer than
-        ``MIN_GIVEN_DATA`` values, ``output``, ``n`` and ``why_none`` instead.
+        {response: ``given_data``'s entry}.
     """
-    from SALib.analyze import delta  # late: only the summary of a random sample needs it
+    return {response: given_data(table, spec, column, values)
+            for response, column, values in _dominant_outputs(table, factor_names)}
 
+
+def given_data(table: pd.DataFrame, spec: Spec, column: str, values) -> dict:
+    """First-order indices of each unknown on one output, from the samples that have a value:
+    the share of the output's variance that each unknown's classes explain (SALib's given-data
+    estimator, ``delta.analyze`` with ``method='sobol'``), with bootstrap 95 % half widths.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The dataset (its ``sample`` column: the draws are recomputed from the seed).
+    spec : Spec
+        The sweep's spec.
+    column : str
+        The output's column (``C_<response>_<factor>`` [%]).
+    values : numpy.ndarray
+        Its values, one per row of ``table`` (NaN where a sample has none).
+
+    Returns
+    -------
+    dict
+        ``output`` (``column``), ``n`` (the samples with a value), ``S1`` and ``S1_conf``
+        ({unknown: index [1]}), ``decides`` (the unknown of the largest S1) and ``clear``
+        (``_lead``); with fewer than ``MIN_GIVEN_DATA`` values, ``output``, ``n`` and
+        ``why_none`` instead.
+    """
+    from SALib.analyze import delta  # late: only a summary with indices needs it
+
+    keep = np.isfinite(values)
+    entry = {'output': column, 'n': int(keep.sum())}
+    if entry['n'] < MIN_GIVEN_DATA:
+        return {**entry, 'why_none': f'{entry["n"]} samples have {column}, fewer than '
+                                     f'{MIN_GIVEN_DATA}'}
     unit = spec.unit_draws()[table['sample'].to_numpy()]
+    result = delta.analyze(spec.salib_problem(), unit[keep], values[keep], method='sobol',
+                           seed=spec.seed)
     names = [p.name for p in spec.parameters]
-    found = {}
-    for response, column, values in _dominant_outputs(table, factor_names):
-        keep = np.isfinite(values)
-        entry = {'output': column, 'n': int(keep.sum())}
-        if entry['n'] < MIN_GIVEN_DATA:
-            found[response] = {**entry, 'why_none': f'{entry["n"]} samples have {column}, '
-                                                    f'fewer than {MIN_GIVEN_DATA}'}
-            continue
-        result = delta.analyze(spec.salib_problem(), unit[keep], values[keep], method='sobol',
-                               seed=spec.seed)
-        for key in ('S1', 'S1_conf'):
-            entry[key] = {n: float(v) for n, v in zip(names, result[key], strict=True)}
-        entry.update(_lead(entry, 'S1'))
-        found[response] = entry
-    return found
+    for key in ('S1', 'S1_conf'):
+        entry[key] = {n: float(v) for n, v in zip(names, result[key], strict=True)}
+    return {**entry, **_lead(entry, 'S1')}
 
 
 def _lead(entry: dict, index: str) -> dict:
@@ -297,6 +318,9 @@ def write(out, table: pd.DataFrame, spec: Spec, factor_names) -> dict:
         entry = (result['sobol'] or result['first_order'] or {}).get(response, {})
         if 'S1' in entry:
             parts.append(f'<img src="figures/{_bars(entry, response, out / "figures")}">')
+            if 'why_no_total' in entry:
+                parts.append(f'<p class="warning">First-order indices only (given-data '
+                             f'estimate): {entry["why_no_total"]}</p>')
         elif 'why_none' in entry:
             parts.append(f'<p class="warning">No Sobol indices: {entry["why_none"]}</p>')
     (out / 'sweep.html').write_text(html.page('pneu-rig sweep', parts))
@@ -305,9 +329,15 @@ def write(out, table: pd.DataFrame, spec: Spec, factor_names) -> dict:
 
 def _decider(result, responses) -> str | None:
     indices = result['sobol'] or result['first_order'] or {}
-    found = [f'{r}: {indices[r]["decides"]}' + ('' if indices[r]['clear'] else
-                                                 ' (not clear of the others)')
-             for r in responses if 'decides' in indices.get(r, {})]
+    found = []
+    for response in responses:
+        entry = indices.get(response, {})
+        if 'decides' in entry:
+            notes = [note for note, shown in (('first order only', 'why_no_total' in entry),
+                                              ('not clear of the others', not entry['clear']))
+                     if shown]
+            found.append(f'{response}: {entry["decides"]}'
+                         + (f' ({", ".join(notes)})' if notes else ''))
     return ', '.join(found) if found else None
 
 
@@ -369,6 +399,11 @@ def markdown(result: dict, factor_names) -> str:
 
 
 def _index_heading(entry, response) -> str:
+    if 'why_no_total' in entry:
+        return (f'First-order indices on `{entry["output"]}` ({response}), given-data estimate '
+                f'from the {entry["n"]} samples that have it (95 % bootstrap half widths); no '
+                f'total indices, as Saltelli\'s estimator needs every sample and '
+                f'{entry["why_no_total"]}:')
     if 'n' in entry:
         return (f'First-order indices on `{entry["output"]}` ({response}), given-data estimate '
                 f'from {entry["n"]} independent samples (95 % bootstrap half widths; total '
