@@ -186,3 +186,23 @@ def test_benchmark_figures_have_one_block_on_the_benchmarks_page():
     elsewhere = [str(d.relative_to(ROOT)) for d in ALL_DOCS if d.name != 'benchmarks.md'
                  and BENCH_BEGIN in d.read_text()]
     assert not elsewhere
+
+
+SWEEP_REPORT = DOCS / 'sweep-report'
+
+
+@pytest.mark.parametrize('column, study', [(1, 'random'), (2, 'sobol')],
+                         ids=['random', 'sobol'])
+def test_the_sweep_reports_probabilities_are_those_of_its_summaries(column, study):
+    """The hand-written report quotes P(holds) and its 95 % interval of each conclusion; they
+    must be the committed summary.json's (to its 3 decimals), so a study written again cannot
+    leave a stale figure on the page."""
+    import json
+
+    summary = json.loads((SWEEP_REPORT / study / 'summary.json').read_text())
+    rows = table((SWEEP_REPORT / 'README.md').read_text(), 'conclusion')
+    assert len(rows) == len(summary['conclusions'])
+    for row, found in zip(rows, summary['conclusions'].values(), strict=True):
+        low, high = found['interval_95']
+        assert row[column].split()[0] == f'{found["probability"]:.3f}', row
+        assert f'({low:.3f}-{high:.3f})' in row[column], row
