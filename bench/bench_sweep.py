@@ -17,9 +17,10 @@ The first N samples of issue 19's study (src/pneu_offline/config/sweep_issue19.y
 The cluster is started and its workers' kernels loaded (a 2-sample sweep) before the clock
 starts: a sweep pays that once (a few seconds), not per sample. The overhead is the 1-worker
 sweep's time over the plain loop's, minus 1 (target <= 10 %). It is split in two: per sample,
-the time the worker's tasks computed (the scheduler's task stream) over the plain loop's; once
-per run, the rest of the sweep's time (connecting, sending the shared inputs, the gaps between
-tasks, reading the dataset), which shrinks against the samples as they grow. The extrapolation
+the time the worker's tasks computed (the scheduler's task stream) over the plain loop's; outside
+the tasks, the rest of the sweep's time: once per run (connecting, sending the shared inputs,
+reading the dataset), which shrinks against the samples as they grow, and the gaps between
+tasks, which grow with the tasks (samples / chunk size). The extrapolation
 to N cores multiplies the 2-worker rate per core by N: a linear model, not a measurement.
 ``measure`` returns the figures, ``lines`` renders them (bench/run_all.py writes them into
 docs/benchmarks.md).
@@ -146,12 +147,12 @@ def lines(figures: dict) -> list[str]:
              f'| plain loop, one process (no Dask) | {figures["plain"]:.2f} |',
              f'| sweep, LocalCluster of 1 worker | {rates[1]:.2f} |',
              f'| sweep, LocalCluster of 2 workers | {rates[2]:.2f} |', '',
-             f'Overhead of the sweep on 1 worker against the plain loop, with the engine\'s '
-             f'once-per-run costs: {figures["overhead_pct"]:+.1f} % (target <= 10 %): '
+             f'Overhead of the sweep on 1 worker against the plain loop, all included: '
+             f'{figures["overhead_pct"]:+.1f} % (target <= 10 %): '
              f'{figures["per_sample_overhead_pct"]:+.1f} % per sample (the worker\'s compute '
-             f'time, from the task stream) and {figures["once_per_run"]:.2f} s once per run '
-             f'(the rest: connecting, sending the shared inputs, the gaps between tasks, '
-             f'reading the dataset); on 2 '
+             f'time, from the task stream) and {figures["once_per_run"]:.2f} s outside the '
+             f'tasks (connecting, sending the shared inputs and reading the dataset once, the '
+             f'gaps between tasks); on 2 '
              f'workers: {figures["overhead_2_pct"]:+.1f} % (the plain loop\'s compiled closed '
              f'loop runs its trials on every core too). 2 workers: {figures["efficiency"]:.2f} '
              'of twice the 1-worker rate.', '',
@@ -163,12 +164,68 @@ def lines(figures: dict) -> list[str]:
     return found
 
 
+def end_to_end(samples: int = 2000, workers: int = 2) -> dict:
+    """A sweep of issue 19's study as a user runs it: ``sweep`` (its CLI, in this process) with
+    its defaults on a new LocalCluster of ``workers``, from the spec to summary.json and
+    sweep.html, into a folder removed afterwards.
+
+    Parameters
+    ----------
+    samples : int
+        Samples of the sweep (issue 19's spec, its first ``samples``).
+    workers : int
+        Worker processes of its LocalCluster.
+
+    Returns
+    -------
+    dict
+        ``samples``, ``workers``, ``status`` (the CLI's exit status), ``seconds`` [s] (wall
+        time, start-up and summary included), ``rate`` [samples/s], ``load`` and ``load_end``
+        (load averages as text).
+    """
+    import yaml
+
+    from pneu_offline.sweep import cli
+
+    load = ' '.join(f'{value:.2f}' for value in os.getloadavg())
+    with tempfile.TemporaryDirectory() as folder, open(os.devnull, 'w') as quiet:
+        study = yaml.safe_load(SPEC.read_text())
+        study['samples'] = samples
+        path = Path(folder) / 'spec.yaml'
+        path.write_text(yaml.safe_dump(study))
+        start = time.perf_counter()
+        stdout, sys.stdout = sys.stdout, quiet  # its per-conclusion lines
+        try:
+            status = cli.main(['--spec', str(path), '--out', str(Path(folder) / 'out'),
+                               '--workers', str(workers)])
+        finally:
+            sys.stdout = stdout
+        seconds = time.perf_counter() - start
+    return {'samples': samples, 'workers': workers, 'status': int(status), 'seconds': seconds,
+            'rate': samples / seconds, 'load': load,
+            'load_end': ' '.join(f'{value:.2f}' for value in os.getloadavg())}
+
+
+def end_to_end_line(figures: dict) -> str:
+    """``end_to_end``'s figures as one markdown line."""
+    return (f'End to end (bench_sweep.end_to_end: `ros2 run pneu_offline sweep` of issue 19\'s '
+            f'study, {figures["samples"]:,} samples, its defaults on a LocalCluster of '
+            f'{figures["workers"]} workers, cluster start and summary included): '
+            f'{figures["seconds"] / 60.0:.1f} min, {figures["rate"]:.2f} samples/s, exit status '
+            f'{figures["status"]}; load {figures["load"]} at its start, {figures["load_end"]} at '
+            'its end.')
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--samples', type=int, default=32, help='samples per run')
     parser.add_argument('--chunk-size', type=int, default=4, help='samples per Dask task')
+    parser.add_argument('--end-to-end', type=int, default=0, metavar='SAMPLES',
+                        help='also a whole sweep of SAMPLES samples as a user runs it')
     options = parser.parse_args(argv)
     print('\n'.join(lines(measure(options.samples, options.chunk_size))))
+    if options.end_to_end:
+        print(end_to_end_line(end_to_end(options.end_to_end)))
     return 0
 
 

@@ -12,7 +12,8 @@ hand, so a stale figure cannot survive a rerun).
   universe: scikit-fuzzy has no Sugeno inference), same run;
 * calibration: issue 18's 3-parameter fit of five physical-like recordings from the default
   start (bench/bench_calibration.py); sweeps: samples/s of a plain loop and of the Dask sweep
-  on 1 and 2 workers (bench/bench_sweep.py);
+  on 1 and 2 workers, and a whole sweep of ``--sweep-samples`` (default 2,000, about ten
+  minutes here) as a user runs it (bench/bench_sweep.py);
 * the node graphs (``--graphs``, about ten minutes): the ping-pong in its three styles,
   bench_lockstep.py, then bench_realtime.py ``--realtime-runs`` times (default 3, consecutive)
   with plant and controller at SCHED_FIFO 10 as tools/launch_graph.py starts them, and once at
@@ -322,6 +323,8 @@ def main(argv=None) -> int:
     parser.add_argument('--profile', type=float, default=4.0, metavar='SECONDS',
                         help='graphs: plant time per trial of the instrumented run '
                              '(bench/profile_nodes.py; 0: none)')
+    parser.add_argument('--sweep-samples', type=int, default=2000, metavar='N',
+                        help='samples of the end-to-end sweep (issue 19: 2,000; 0: none)')
     parser.add_argument('--no-page', action='store_true', help='print only; leave the page')
     options = parser.parse_args(argv)
     started = datetime.datetime.now(datetime.UTC)
@@ -339,6 +342,8 @@ def main(argv=None) -> int:
               'default start)', '', *bench_calibration.measure()]
     lines += ['', '### Sweeps (bench/bench_sweep.py)', '',
               *bench_sweep.lines(bench_sweep.measure())]
+    if options.sweep_samples:
+        lines += ['', bench_sweep.end_to_end_line(bench_sweep.end_to_end(options.sweep_samples))]
     if options.graphs:
         lines += ['', *graph_block(bench_graphs(options.realtime_runs, options.profile))]
     if not options.no_page:

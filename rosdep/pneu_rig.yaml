@@ -55,8 +55,16 @@ python3-statsmodels-pip:
   ubuntu:
     pip:
       packages: [statsmodels]
-# The sweeps (pneu_offline.sweep): Dask's distributed scheduler (it pulls in dask), SALib's
-# Saltelli sample and Sobol indices, and pyarrow, the Parquet writer of the dataset.
+# The sweeps (pneu_offline.sweep): Dask's distributed scheduler and dask itself (its config:
+# the sweep's own cluster starts with some defaults turned down), SALib's Saltelli sample and
+# Sobol indices, and pyarrow, the Parquet writer of the dataset.
+python3-dask-pip:
+  debian:
+    pip:
+      packages: [dask]
+  ubuntu:
+    pip:
+      packages: [dask]
 python3-distributed-pip:
   debian:
     pip:

@@ -206,3 +206,29 @@ def test_the_sweep_reports_probabilities_are_those_of_its_summaries(column, stud
         low, high = found['interval_95']
         assert row[column].split()[0] == f'{found["probability"]:.3f}', row
         assert f'({low:.3f}-{high:.3f})' in row[column], row
+    for row in table((SWEEP_REPORT / 'README.md').read_text(),
+                     'conclusion, judged on every response'):
+        found = summary['conclusions'][row[0].strip('()')]['on_every_response']
+        low, high = found['interval_95']
+        assert row[column] == (f'{found["probability"]:.3f} ({low:.3f}-{high:.3f}) of '
+                               f'{found["tested"]:,}'), row
+
+
+def test_the_sweep_pages_dask_settings_are_the_sweeps_own():
+    """docs/sweep.md's configuration file for a cluster started by hand holds exactly the
+    settings the sweep's own LocalCluster starts with (engine.QUIET_DASK)."""
+    import yaml
+
+    from pneu_offline.sweep import engine
+
+    block = re.search(r'```yaml\n(distributed:.*?)```', (DOCS / 'sweep.md').read_text(),
+                      re.S).group(1)
+
+    def dotted(tree, prefix=''):
+        for key, value in tree.items():
+            if isinstance(value, dict):
+                yield from dotted(value, f'{prefix}{key}.')
+            else:
+                yield f'{prefix}{key}', value
+
+    assert dict(dotted(yaml.safe_load(block))) == engine.QUIET_DASK

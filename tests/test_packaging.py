@@ -42,6 +42,7 @@ CONTAINER_PYTHON = {**default_environment(), 'python_version': '3.12',
 # Third-party import name -> (rosdep key, PyPI distribution). A new import needs a row here, a
 # manifest entry, and (if the container does not have it) a pin in docker/requirements.txt.
 PYTHON_IMPORTS = {
+    'dask': ('python3-dask-pip', 'dask'),
     'distributed': ('python3-distributed-pip', 'distributed'),
     'matplotlib': ('python3-matplotlib', 'matplotlib'),
     'mcap': ('python3-mcap-pip', 'mcap'),

@@ -21,6 +21,7 @@
   <exec_depend>python3-pandas</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-dask-pip</exec_depend>
   <exec_depend>python3-distributed-pip</exec_depend>
   <exec_depend>python3-salib-pip</exec_depend>
   <exec_depend>python3-pyarrow-pip</exec_depend>

@@ -261,6 +261,11 @@ def test_the_summary_equals_a_direct_computation_from_the_dataset(ctx, in_proces
         assert entry['tested'] == len(holds) and entry['probability'] == holds.mean()
         interval = binomtest(int(holds.sum()), len(holds)).proportion_ci(0.95, 'exact')
         assert entry['interval_95'] == [interval.low, interval.high]
+        # judged on every response: the samples with a %C of the named factor on each
+        named = {'i': ['C_Ts_m'], 'ii': ['C_OS_Ps', 'C_ITAE_Ps'], 'iii': ['C_Fmax_d']}[number]
+        every = table[f'holds_{number}'][table[named].notna().all(axis=1)].dropna().astype(bool)
+        assert entry['on_every_response']['tested'] == len(every)
+        assert entry['on_every_response']['holds'] == int(every.sum())
     for response in RESPONSES:
         for factor in ctx.factor_names:
             values = table[f'C_{response}_{factor}'].dropna().to_numpy()

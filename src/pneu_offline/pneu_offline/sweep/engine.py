@@ -30,14 +30,15 @@ from pneu_runtime.results_lock import ResultsLock
 PARTS = 'samples'
 SPEC_FILE = 'spec.json'
 DEFAULT_CHUNK = 8  # samples per task: 2-8 s of work here, so scheduling costs far under 5 %
-# Dask's defaults, made for many short tasks, cost a sample 7-21 % here (docs/sweep.md): the
-# 20 ms ticks of every event loop, the worker's 10 ms profiler and 100 ms memory monitor wake
-# its event loop, which takes the GIL from the task (~360 thread switches a sample), and
-# MALLOC_TRIM_THRESHOLD_ makes glibc map fresh pages for every trajectory array (~1,500 page
-# faults a sample). The sweep's own LocalCluster starts without them.
+# Dask's defaults, made for many short tasks, cost a second-long sample a measurable share here
+# (bench/bench_sweep.py gives the sweep's overhead; docs/sweep.md why): the frequent ticks of
+# every event loop, the worker's profiler, memory monitor and GIL monitor wake its event loop,
+# which takes the GIL from the task, and MALLOC_TRIM_THRESHOLD_ makes glibc map fresh pages for
+# every trajectory array. The sweep's own LocalCluster starts without them.
 QUIET_DASK = {'distributed.admin.tick.interval': '1s',
               'distributed.worker.profile.enabled': False,
               'distributed.worker.memory.monitor-interval': '1s',
+              'distributed.admin.system-monitor.gil.enabled': False,
               'distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_': None}
 
 
@@ -249,9 +250,13 @@ def local_cluster(workers: int | None):
     import dask
     from distributed import LocalCluster
 
-    with dask.config.set(QUIET_DASK), LocalCluster(
-            n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-            dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+    # Only around the start: scheduler, nanny and workers read these settings then (the nanny
+    # keeps its copy for a restarted worker), and the caller's own config stays as it was.
+    with dask.config.set(QUIET_DASK):
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    with cluster:
         yield cluster
 
 

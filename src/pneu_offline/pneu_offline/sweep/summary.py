@@ -215,7 +215,9 @@ def summarize(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     -------
     dict
         ``samples``, ``invalid`` (count) and ``invalid_reasons`` ({reason: count});
-        ``conclusions`` {number: {text, responses, ``probability``'s keys}}; ``contribution_pct``
+        ``conclusions`` {number: {text, responses, ``probability``'s keys, ``on_every_response``
+        (``probability``'s keys over the samples that judged it on every one of its responses)}};
+        ``contribution_pct``
         {response: {factor: ``quantiles``}} [%]; quantiles of ``settled``, ``Ts_mean``,
         ``Ts_max`` [s], ``OS_max`` [%], ``fmax_median_dev`` and ``fmax_max_dev`` [1]; ``sobol``
         (``sobol_indices``, or None without a Sobol sample); ``first_order``
@@ -223,9 +225,16 @@ def summarize(table: pd.DataFrame, spec: Spec, factor_names) -> dict:
     """
     invalid = table[table['error'] != '']
     conclusions = {}
-    for number, text, responses, _ in stats.PAPER_CONCLUSIONS:
-        conclusions[number] = {'text': text, 'responses': [responses] if isinstance(
-            responses, str) else list(responses), **probability(table[f'holds_{number}'])}
+    for number, text, responses, expected in stats.PAPER_CONCLUSIONS:
+        responses = [responses] if isinstance(responses, str) else list(responses)
+        holds = table[f'holds_{number}']
+        # The analysis judges a conclusion on the responses that have an ANOVA: where no trial
+        # overshoots, (ii) is judged on ITAE alone. on_every_response counts only the samples
+        # that judged it on all of its responses.
+        every = np.logical_and.reduce([np.isfinite(table[f'C_{r}_{expected[0]}'].to_numpy(
+            dtype=float)) for r in responses])
+        conclusions[number] = {'text': text, 'responses': responses, **probability(holds),
+                               'on_every_response': probability(holds[every])}
     return {'samples': int(len(table)), 'method': spec.method, 'seed': spec.seed,
             'parameters': [p.name for p in spec.parameters],
             'invalid': int(len(invalid)),
@@ -306,6 +315,8 @@ def write(out, table: pd.DataFrame, spec: Spec, factor_names) -> dict:
              'P(holds)': c['probability'],
              '95 % interval': (None if c['interval_95'] is None else
                                f'{c["interval_95"][0]:.3f}-{c["interval_95"][1]:.3f}'),
+             'judged on every response: tested': c['on_every_response']['tested'],
+             'P(holds) there': c['on_every_response']['probability'],
              'decided by': _decider(result, c['responses'])}
             for n, c in result['conclusions'].items()]
     parts = [f'<h1>Sweep: {result["samples"]} samples ({spec.method}, seed {spec.seed})</h1>',
@@ -368,12 +379,15 @@ def markdown(result: dict, factor_names) -> str:
              '(`summary.json` holds the same numbers; `sweep.html` the figures).', '',
              f'Unknowns: {", ".join(f"`{p}`" for p in result["parameters"])}. Samples whose '
              f'draws make an invalid plant: {result["invalid"]}.', '',
-             '| conclusion | tested | holds | P(holds) (95 % interval) | decided by |',
-             '| --- | --- | --- | --- | --- |']
+             '| conclusion | tested | holds | P(holds) (95 % interval) | judged on every response: '
+             'tested, P(holds) | decided by |', '| --- | --- | --- | --- | --- | --- |']
     for number, entry in result['conclusions'].items():
         shown = 'not tested' if entry['probability'] is None else _interval(entry)
+        every = entry['on_every_response']
+        shown_every = (f'{every["tested"]}, '
+                       + ('not tested' if every['probability'] is None else _interval(every)))
         lines.append(f'| ({number}) {entry["text"]} | {entry["tested"]} | {entry["holds"]} | '
-                     f'{shown} | {_decider(result, entry["responses"]) or "-"} |')
+                     f'{shown} | {shown_every} | {_decider(result, entry["responses"]) or "-"} |')
     lines += ['', '%C of each factor (main-effects ANOVA of the settled trials), median '
               '[5 %-95 %]:', '', '| response | ' + ' | '.join(factor_names) + ' |',
               '| --- |' + ' --- |' * len(factor_names)]
