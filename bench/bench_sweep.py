@@ -148,7 +148,7 @@ def lines(figures: dict) -> list[str]:
              f'| sweep, LocalCluster of 1 worker | {rates[1]:.2f} |',
              f'| sweep, LocalCluster of 2 workers | {rates[2]:.2f} |', '',
              f'Overhead of the sweep on 1 worker against the plain loop, all included: '
-             f'{figures["overhead_pct"]:+.1f} % (target <= 10 %): '
+             f'{figures["overhead_pct"]:+.1f} % (target <= {OVERHEAD_TARGET:g} %): '
              f'{figures["per_sample_overhead_pct"]:+.1f} % per sample (the worker\'s compute '
              f'time, from the task stream) and {figures["once_per_run"]:.2f} s outside the '
              f'tasks (connecting, sending the shared inputs and reading the dataset once, the '
@@ -162,6 +162,32 @@ def lines(figures: dict) -> list[str]:
         found.append(f'- {cores} cores: ' + ', '.join(
             f'{designs:,} designs in {value * 60.0:.0f} min' for designs, value in hours.items()))
     return found
+
+
+OVERHEAD_TARGET = 10.0  # [%] the 1-worker sweep against the plain loop, at most (issue 19)
+
+
+def consecutive_lines(runs: list[dict]) -> list[str]:
+    """The 1-worker overhead of consecutive ``measure`` runs, and whether the target held in
+    every one (a target counts as met only in three consecutive runs).
+
+    Parameters
+    ----------
+    runs : list of dict
+        ``measure``'s results, in the order they ran.
+
+    Returns
+    -------
+    list of str
+        A line per run and the verdict.
+    """
+    found = [f'- run {i}: 1-worker overhead {run["overhead_pct"]:+.1f} % ('
+             f'{run["per_sample_overhead_pct"]:+.1f} % per sample, {run["once_per_run"]:.2f} s '
+             f'outside the tasks), load {run["load"]} at its start'
+             for i, run in enumerate(runs, 1)]
+    met = all(run['overhead_pct'] <= OVERHEAD_TARGET for run in runs)
+    return [*found, f'- overhead <= {OVERHEAD_TARGET:g} % in all of {len(runs)} consecutive '
+            'runs: ' + ('**met**' if met else '**not met**')]
 
 
 def end_to_end(samples: int = 2000, workers: int = 2) -> dict:

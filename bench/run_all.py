@@ -12,7 +12,7 @@ hand, so a stale figure cannot survive a rerun).
   universe: scikit-fuzzy has no Sugeno inference), same run;
 * calibration: issue 18's 3-parameter fit of five physical-like recordings from the default
   start (bench/bench_calibration.py); sweeps: samples/s of a plain loop and of the Dask sweep
-  on 1 and 2 workers, and a whole sweep of ``--sweep-samples`` (default 2,000, about ten
+  on 1 and 2 workers (three consecutive runs, for issue 19's overhead target), and a whole sweep of ``--sweep-samples`` (default 2,000, about ten
   minutes here) as a user runs it (bench/bench_sweep.py);
 * the node graphs (``--graphs``, about ten minutes): the ping-pong in its three styles,
   bench_lockstep.py, then bench_realtime.py ``--realtime-runs`` times (default 3, consecutive)
@@ -340,8 +340,10 @@ def main(argv=None) -> int:
              *(f'- {line}' for line in compute)]
     lines += ['', '### Calibration (bench/bench_calibration.py: issue 18\'s case, from the '
               'default start)', '', *bench_calibration.measure()]
-    lines += ['', '### Sweeps (bench/bench_sweep.py)', '',
-              *bench_sweep.lines(bench_sweep.measure())]
+    sweeps = [bench_sweep.measure() for _ in range(3)]  # consecutive: the target's rule
+    lines += ['', '### Sweeps (bench/bench_sweep.py)', '', *bench_sweep.lines(sweeps[0]), '',
+              'The 1-worker overhead in three consecutive runs (the first is the table\'s):', '',
+              *bench_sweep.consecutive_lines(sweeps)]
     if options.sweep_samples:
         lines += ['', bench_sweep.end_to_end_line(bench_sweep.end_to_end(options.sweep_samples))]
     if options.graphs:
