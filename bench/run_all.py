@@ -12,8 +12,9 @@ hand, so a stale figure cannot survive a rerun).
   universe: scikit-fuzzy has no Sugeno inference), same run;
 * calibration: issue 18's 3-parameter fit of five physical-like recordings from the default
   start (bench/bench_calibration.py); sweeps: samples/s of a plain loop and of the Dask sweep
-  on 1 and 2 workers (three consecutive runs, for issue 19's overhead target), and a whole sweep of ``--sweep-samples`` (default 2,000, about ten
-  minutes here) as a user runs it (bench/bench_sweep.py);
+  on 1 and 2 workers (three consecutive runs, for issue 19's overhead target), and a whole
+  sweep of ``--sweep-samples`` (default 2,000, about ten minutes here) as a user runs it
+  (bench/bench_sweep.py);
 * the node graphs (``--graphs``, about ten minutes): the ping-pong in its three styles,
   bench_lockstep.py, then bench_realtime.py ``--realtime-runs`` times (default 3, consecutive)
   with plant and controller at SCHED_FIFO 10 as tools/launch_graph.py starts them, and once at
