@@ -191,17 +191,18 @@ def test_the_cli_runs_on_an_existing_cluster_given_its_address(ctx, in_process, 
     pd.testing.assert_frame_equal(engine.read_dataset(out), expected, check_exact=True)
 
 
-def _quiet(dask_worker):
-    return (os.environ.get('MALLOC_TRIM_THRESHOLD_'),
-            {name: dask_worker.periodic_callbacks[name].callback_time
-             for name in ('tick', 'memory_monitor', 'profile')
-             if name in dask_worker.periodic_callbacks})
-
-
 def test_the_sweeps_own_cluster_starts_without_dasks_frequent_wake_ups():
     """``engine.local_cluster``'s workers: no ``MALLOC_TRIM_THRESHOLD_``, no profiler, 1 s
     ticks and memory monitor (Dask's defaults: 65536, 10 ms, 20 ms, 100 ms)."""
     from distributed import Client
+
+    def _quiet(dask_worker):  # local: sent by value (colcon imports this module by another
+        import os  # name, which a worker could not import)
+
+        return (os.environ.get('MALLOC_TRIM_THRESHOLD_'),
+                {name: dask_worker.periodic_callbacks[name].callback_time
+                 for name in ('tick', 'memory_monitor', 'profile')
+                 if name in dask_worker.periodic_callbacks})
 
     with engine.local_cluster(1) as cluster, Client(cluster) as client:
         assert list(client.run(_quiet).values()) == [(None, {'tick': 1000, 'memory_monitor':
