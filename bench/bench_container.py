@@ -37,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_lockstep import (  # noqa: E402
     DEFAULT_DESIGN,
+    UDP_ONLY,
     Diagnostics,
     design_file,
     experiment_on_graph,
@@ -49,8 +50,6 @@ ROOT = Path(__file__).resolve().parent.parent
 IMAGE = 'localhost/pneu-rig:pypi'
 PODMAN = ['podman', '--runtime', 'runc']  # crun refuses this host's hybrid cgroups (issue 20)
 DOMAINS = {'container': '96', 'host': '97'}
-TRANSPORT = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
-             'ROS_STATIC_PEERS': '127.0.0.1'}
 PRIORITY = ['-p', 'realtime_priority:=10']  # compose's, for the host run
 FIFO_LOG = 'scheduling: SCHED_FIFO priority 10'
 START_TIMEOUT = 60.0  # [s] from podman run to the plant's first active status
@@ -112,7 +111,7 @@ class _Containers:
                        '--env', f'ROS_DOMAIN_ID={DOMAINS["container"]}',
                        '--env', 'PYTHONUNBUFFERED=1',
                        '--env', 'TINI_KILL_PROCESS_GROUP=1',
-                       *(a for name, value in TRANSPORT.items()
+                       *(a for name, value in UDP_ONLY.items()
                          for a in ('--env', f'{name}={value}'))]
 
     def start(self, name: str, arguments: list) -> tuple[str, int]:
@@ -172,7 +171,7 @@ def _in_containers(design: Path, duration: float, folder: Path) -> dict:
     shutil.copy(design, results / 'design.csv')
     os.chown(results, RIG_UID, RIG_UID)
     containers = _Containers(f'pneu-bench-container={os.getpid()}')
-    with _environment({'ROS_DOMAIN_ID': DOMAINS['container'], **TRANSPORT}):
+    with _environment({'ROS_DOMAIN_ID': DOMAINS['container'], **UDP_ONLY}):
         diagnostics = Diagnostics()
         try:
             plant, diagnostics.pids['plant'] = containers.start('plant', [
@@ -205,7 +204,7 @@ def _in_containers(design: Path, duration: float, folder: Path) -> dict:
 def _on_host(design: Path, duration: float, folder: Path) -> dict:
     """The same graph on the host (bench_lockstep.experiment_on_graph); its figures."""
     results = folder / 'results-host'
-    with _environment({'ROS_DOMAIN_ID': DOMAINS['host'], **TRANSPORT}), \
+    with _environment({'ROS_DOMAIN_ID': DOMAINS['host'], **UDP_ONLY}), \
             (folder / 'nodes-host.log').open('ab') as log:
         diagnostics = Diagnostics()
         try:

@@ -45,7 +45,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'tools'))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_lockstep import design_file, load, own_domain  # noqa: E402
+from bench_lockstep import UDP_ONLY, design_file, load, own_domain  # noqa: E402
 from bench_realtime import TARGETS, verdict  # noqa: E402
 from cpu import process_cpu, scheduling_policy  # noqa: E402
 from launch_graph import ros2_run, stop  # noqa: E402
@@ -57,8 +57,6 @@ from pneu_runtime.status import ExitStatus  # noqa: E402
 # whatever the factors say; Ps is its supply because a chamber above the supply a trial sets
 # fails that trial (pneu_contract.plausibility).
 DESIGN = ((3.0, 0.4, 0.025), (5.0, 0.4, 0.025), (10.0, 0.4, 0.025))
-UDP_ONLY = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4',
-            'ROS_STATIC_PEERS': '127.0.0.1'}  # docs/physical-rig.md, as tests/conftest.py
 TRANSPORTS = ('udp', 'host')
 READY = ('driver double up', 'controller up')  # the two nodes' first log lines
 POLL = 0.2  # [s] between the CPU samples while the experiment runs

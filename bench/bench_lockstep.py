@@ -53,6 +53,12 @@ def load() -> str:
     return ' '.join(f'{value:.2f}' for value in os.getloadavg())
 
 
+# Fast DDS over UDP only, discovery by the static peer 127.0.0.1 (on LOCALHOST rmw_fastrtps adds
+# shared memory whatever the transports say): docs/physical-rig.md, as tests/conftest.py runs.
+UDP_ONLY = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+            'ROS_STATIC_PEERS': '127.0.0.1'}
+
+
 def own_domain() -> None:
     """A ROS domain of this run's own (the graph's processes inherit it)."""
     os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(100, 199)))
