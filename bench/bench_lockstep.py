@@ -142,15 +142,34 @@ def periodic(statuses) -> list:
     return [s for s in statuses if 'interim' not in s[3]]
 
 
-def start_peers(clock_mode: str, log, plant_args=(), controller_args=(), diagnostics=None):
-    """Plant and controller (their CPU time sampled by ``diagnostics`` if given)."""
-    plant = ros2_run('pneu_plant', 'plant', '-p', f'clock_mode:={clock_mode}', *plant_args,
-                     log=log)
-    controller = ros2_run('pneu_fuzzy_controller', 'controller', *controller_args, log=log)
+COMPOSED = 'plant+controller'  # the role of the emulated_rig process (both nodes in one)
+FORMS = ('composed', 'two-processes')  # of plant and controller: --form
+
+
+def start_peers(clock_mode: str, log, plant_args=(), controller_args=(), diagnostics=None,
+                composed: bool = False):
+    """Plant and controller (their CPU time sampled by ``diagnostics`` if given): two processes,
+    or with ``composed`` one (``ros2 run pneu_bringup emulated_rig``, each node's arguments
+    addressed to it: ``-p plant:NAME:=VALUE``)."""
+    if composed:
+        args = [*_addressed('plant', ['-p', f'clock_mode:={clock_mode}', *plant_args]),
+                *_addressed('controller', controller_args)]
+        peers = {COMPOSED: ros2_run('pneu_bringup', 'emulated_rig', *args, log=log)}
+    else:
+        peers = {'plant': ros2_run('pneu_plant', 'plant', '-p', f'clock_mode:={clock_mode}',
+                                   *plant_args, log=log),
+                 'controller': ros2_run('pneu_fuzzy_controller', 'controller',
+                                        *controller_args, log=log)}
     if diagnostics is not None:
         diagnostics.pids.clear()
-        diagnostics.pids.update(plant=plant.pid, controller=controller.pid)
-    return [plant, controller]
+        diagnostics.pids.update((role, process.pid) for role, process in peers.items())
+    return list(peers.values())
+
+
+def _addressed(node: str, args) -> list:
+    """``-p NAME:=VALUE`` arguments as ``-p NODE:NAME:=VALUE``."""
+    return [f'{node}:{arg}' if previous == '-p' else arg
+            for previous, arg in zip(['', *args], args, strict=False)]
 
 
 def stop_all(processes) -> None:
@@ -183,10 +202,11 @@ def run_experiment(design: str, duration: float, results: Path, timeout: float =
 
 
 def experiment_on_graph(clock_mode: str, log, plant_args, controller_args, design: str,
-                        duration: float, results: Path, diagnostics):
-    """Start plant and controller, run the experiment on them, stop them; return (exit status,
-    wall time [s], output, the plant's /diagnostics statuses during the experiment)."""
-    peers = start_peers(clock_mode, log, plant_args, controller_args, diagnostics)
+                        duration: float, results: Path, diagnostics, composed: bool = False):
+    """Start plant and controller (``composed``: in one process), run the experiment on them,
+    stop them; return (exit status, wall time [s], output, the plant's /diagnostics statuses
+    during the experiment)."""
+    peers = start_peers(clock_mode, log, plant_args, controller_args, diagnostics, composed)
     try:
         time.sleep(2.0)
         start = time.monotonic()
@@ -223,11 +243,12 @@ def ticking_rates(statuses) -> list[float]:
 
 
 def alone(diagnostics: Diagnostics, seconds: float, clock_mode: str, log, plant_args=(),
-          controller_args=()) -> list:
-    """Plant and controller alone for ``seconds`` (setpoint 0.1 m); their periodic statuses."""
+          controller_args=(), composed: bool = False) -> list:
+    """Plant and controller alone (``composed``: in one process) for ``seconds`` (setpoint
+    0.1 m); their periodic statuses."""
     from pneu_contract import messages
 
-    peers = start_peers(clock_mode, log, plant_args, controller_args, diagnostics)
+    peers = start_peers(clock_mode, log, plant_args, controller_args, diagnostics, composed)
     try:
         start = time.monotonic()
         if not diagnostics.wait_for(lambda s: s[0] > start and s[3].get('lifecycle state')
@@ -247,6 +268,11 @@ def add_graph_options(parser) -> None:
                         help='extra -p NAME:=VALUE for the plant (repeatable)')
     parser.add_argument('--controller-arg', action='append', default=[],
                         help='extra -p NAME:=VALUE for the controller (repeatable)')
+    parser.add_argument('--form', choices=FORMS, default=FORMS[0],
+                        help='plant and controller composed in one process (ros2 run '
+                             'pneu_bringup emulated_rig, the launch file\'s default for the '
+                             'emulator) or as two processes (its composed:=false, the '
+                             'physical rig\'s topology); default %(default)s')
     parser.add_argument('--experiment', default=None,
                         help='a Python script to run as the experiment node (to measure a '
                              'change to it); default: ros2 run pneu_experiment experiment')
@@ -283,8 +309,9 @@ def main(argv=None):
     diagnostics = Diagnostics()
     log = (folder / 'nodes.log').open('ab')
     try:
+        composed = options.form == 'composed'
         statuses = alone(diagnostics, options.alone_seconds, 'lockstep', log, plant_args,
-                         controller_args)
+                         controller_args, composed)
         rates = [float(s[3]['state rate [Hz]']) for s in statuses]
         alone_rate = statistics.median(rates)
         print(f'plant + controller: {alone_rate:.0f} ticks/s (median of {len(rates)} periods, '
@@ -293,7 +320,7 @@ def main(argv=None):
         design = options.design or str(design_file(folder))
         status, wall, output, statuses = experiment_on_graph(
             'lockstep', log, plant_args, controller_args, design, options.duration,
-            folder / 'results', diagnostics)
+            folder / 'results', diagnostics, composed)
         if status != 0:
             print(output[-3000:])
             raise SystemExit(f'experiment exited with {status}')
@@ -316,7 +343,7 @@ def main(argv=None):
         # (exit 4), which is the window's point; their count is reported, not an error.
         status, wall_open, output, _ = experiment_on_graph(
             'lockstep', log, [*plant_args, '-p', 'record_window:=10.0'], controller_args,
-            design, options.duration, folder / 'results_open', diagnostics)
+            design, options.duration, folder / 'results_open', diagnostics, composed)
         if status not in (0, 4):
             print(output[-3000:])
             raise SystemExit(f'experiment (open window) exited with {status}')
@@ -333,7 +360,7 @@ def main(argv=None):
     return {'floor': floor, 'alone': alone_rate, 'recorded': rate, 'ticking': ticking,
             'real_time': plant_time / wall, 'real_time_open_window': plant_time / wall_open,
             'recorded_open_window': open_rate, 'failed_open_window': open_failed,
-            'trials': trials, 'load': load()}
+            'trials': trials, 'load': load(), 'form': options.form}
 
 
 if __name__ == '__main__':

@@ -3,8 +3,12 @@ the realtime trials against their batch (= lockstep) twins, in one run.
 
     python bench/bench_realtime.py [--design KIND|CSV] [--duration S] [--alone-seconds S]
         [--plant-arg NAME:=VALUE]... [--controller-arg NAME:=VALUE]... [--experiment SCRIPT]
+        [--form composed|two-processes]
 
-Measures, one after the other:
+Plant and controller run as the launch file starts them for the emulator, composed in one
+process (``ros2 run pneu_bringup emulated_rig``); ``--form two-processes`` starts them as two
+(its ``composed:=false``, the physical rig's topology: the controller's own CPU target applies
+there only). Measures, one after the other:
 
 1. the ping-pong floor (bench/pingpong.py, the rig's loop) in both forms, message objects and
    raw CDR: its round trip is the least loop latency a realtime tick can have, its CPU per
@@ -38,6 +42,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_lockstep import (  # noqa: E402
+    COMPOSED,
     Diagnostics,
     add_graph_options,
     alone,
@@ -60,6 +65,7 @@ TARGETS = {  # figure -> (limit, 'min' or 'max')
 TWIN_LIMITS = {'Ts': ('abs', 0.002), 'OS': ('abs', 0.2), 'Fmax': ('rel', 0.005)}
 TOTAL_CPU_TARGET = 450.0  # [us] per tick: plant + controller + experiment recording
 CONTROLLER_CPU_RATIO = 1.3  # controller CPU per tick / raw ping-pong CPU per side, at most
+ROLES = ('plant', 'controller', COMPOSED, 'experiment')  # the processes measured
 
 
 def loop_figures(statuses) -> dict:
@@ -135,8 +141,7 @@ def print_cpu(figures: dict, recording: bool) -> None:
     if 'total' not in figures:
         print('  CPU per tick         no ticking period measured')
         return
-    parts = [f'{role} {figures[role]:.0f} us' for role in ('plant', 'controller', 'experiment')
-             if role in figures]
+    parts = [f'{role} {figures[role]:.0f} us' for role in ROLES if role in figures]
     line = (f'  CPU per tick         {", ".join(parts)}; total {figures["total"]:.0f} us '
             f'({figures["total_ratio"]:.2f} x raw ping-pong per side)')
     if recording:
@@ -198,13 +203,14 @@ def measure_floor(seconds: float) -> dict:
     return floor
 
 
-def met(figures: dict) -> bool:
-    """Every realtime target of one run (loop, CPU, twins) met."""
+def met(figures: dict, composed: bool) -> bool:
+    """Every realtime target of one run (loop, CPU, twins) met. The controller's own CPU target
+    applies to a controller in a process of its own: ``composed``, it has none."""
     loop = all(verdict(name, figures['loop'][name]) == 'met' for name in TARGETS)
     cpu = figures['cpu']
-    return (loop and figures.get('twins_met', False)
-            and cpu.get('total', math.inf) <= TOTAL_CPU_TARGET
-            and cpu.get('controller_ratio', math.inf) <= CONTROLLER_CPU_RATIO)
+    controller = composed or cpu.get('controller_ratio', math.inf) <= CONTROLLER_CPU_RATIO
+    return (loop and figures.get('twins_met', False) and controller
+            and cpu.get('total', math.inf) <= TOTAL_CPU_TARGET)
 
 
 def main(argv=None):
@@ -227,7 +233,7 @@ def main(argv=None):
           f'{folder}; plant {" ".join(options.plant_arg) or "defaults"}, controller '
           f'{" ".join(options.controller_arg) or "defaults"})')
     floor = measure_floor(options.pingpong_seconds)
-    result = {'load_before': load(), 'floor': floor,
+    result = {'load_before': load(), 'floor': floor, 'form': options.form,
               'priority': ' '.join(options.plant_arg) or 'normal'}
     diagnostics = Diagnostics()
     log = (folder / 'nodes.log').open('ab')
@@ -235,7 +241,7 @@ def main(argv=None):
         if not options.skip_alone:
             start = time.monotonic()
             statuses = alone(diagnostics, options.alone_seconds, 'realtime', log, plant_args,
-                             controller_args)
+                             controller_args, options.form == 'composed')
             result['alone'] = {'loop': loop_figures(statuses), 'cpu': cpu_figures(
                 statuses, diagnostics.since(start, controller=True), floor['raw'][1])}
             print_figures(f'plant + controller alone, {options.alone_seconds:g} s',
@@ -243,7 +249,7 @@ def main(argv=None):
             print_cpu(result['alone']['cpu'], recording=False)
         result['recording'] = recording_run(options, folder, log, plant_args, controller_args,
                                             diagnostics, floor)
-        result['met'] = met(result['recording'])
+        result['met'] = met(result['recording'], options.form == 'composed')
         result['load_after'] = load()
     finally:
         log.close()
@@ -258,7 +264,7 @@ def recording_run(options, folder, log, plant_args, controller_args, diagnostics
     start = time.monotonic()
     status, wall, output, statuses = experiment_on_graph(
         'realtime', log, plant_args, controller_args, design, options.duration,
-        folder / 'results', diagnostics)
+        folder / 'results', diagnostics, options.form == 'composed')
     if status not in (0, 4):
         print(output[-3000:])
         raise SystemExit(f'experiment exited with {status}')

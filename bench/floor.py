@@ -16,7 +16,8 @@ The rig's processes stripped to their messages: rclpy, raw CDR from the contract
 What is left: the middleware, the loops, the wake-ups. Forms (interleaved rounds, after the raw
 ping-pong of the same run): ``a`` three processes, as the graph, on the environment's
 transports (by default UDP and shared memory); ``b`` plant and controller composed in one
-process (two nodes, one loop waiting on both streams; Fast DDS delivers within the process),
+process (two nodes, one loop, as ``pneu_bringup.emulated_rig``: Fast DDS delivers within the
+process, in the publishing call, so the plant's take after each publish answers the state),
 the recorder apart; ``c`` form a over UDP only (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` with the
 ``SUBNET`` range and the static peer 127.0.0.1: on ``LOCALHOST`` rmw_fastrtps adds shared
 memory whatever the variable says, docs/testing.md); ``d`` plant and controller alone; ``e``
@@ -187,8 +188,13 @@ def _loop(parts: dict):
     commands and, composed, on the controller's states too."""
     if RECORDER in parts:
         return parts[RECORDER].loop, None
-    streams = [part.subscription for part in parts.values()]
-    return StreamLoop(next(iter(parts.values())).node, streams), parts.get(PLANT)
+    # Composed, as pneu_bringup.emulated_rig: one loop for both nodes, the controller's states
+    # first, so the plant's take after its publish (StreamLoop.take_local) meets the state,
+    # answers it, and meets the answer, in one pass.
+    ordered = sorted(parts.values(), key=lambda part: part is parts.get(PLANT))
+    nodes = [part.node for part in ordered]
+    return (StreamLoop(nodes[0], [part.subscription for part in ordered], others=nodes[1:]),
+            parts.get(PLANT))
 
 
 def _run_plant(plant: _Plant, loop, stop: float, wake_once: bool) -> None:

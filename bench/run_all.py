@@ -17,8 +17,10 @@ hand, so a stale figure cannot survive a rerun).
   (bench/bench_sweep.py);
 * the node graphs (``--graphs``, about ten minutes): the ping-pong in its three styles,
   bench_lockstep.py, then bench_realtime.py ``--realtime-runs`` times (default 3, consecutive)
-  with plant and controller at SCHED_FIFO 10 as tools/launch_graph.py starts them, and once at
-  the nodes' default (normal) priority; each against the ping-pong of its own run;
+  with plant and controller composed in one process at SCHED_FIFO 10 as tools/launch_graph.py
+  starts them, once at the nodes' default (normal) priority, and once as two processes (the
+  physical rig's topology, where the controller's own CPU target applies); each against the
+  ping-pong of its own run;
 * then (``--profile SECONDS`` per trial, default 4; 0 for none) plant and controller
   instrumented during one more realtime run with the experiment recording
   (bench/profile_nodes.py: py-spy reads no process memory in this container); the per-tick
@@ -46,6 +48,7 @@ import bench_calibration
 import bench_sweep
 import numba
 import numpy as np
+from bench_lockstep import COMPOSED
 
 from pneu_analysis.design import Design
 from pneu_fuzzy_controller.fuzzy_pd import FuzzyPD
@@ -158,6 +161,8 @@ def bench_graphs(realtime_runs: int, profile_seconds: float) -> dict:
     figures['lockstep'] = _guarded(bench_lockstep.main, FIFO)
     figures['fifo'] = [_guarded(bench_realtime.main, FIFO) for _ in range(realtime_runs)]
     figures['normal'] = [_guarded(bench_realtime.main, [])]
+    figures['two_processes'] = [_guarded(bench_realtime.main,
+                                         [*FIFO, '--form', 'two-processes'])]
     if profile_seconds:
         figures['profile'] = _guarded(profile_nodes.main, ['--seconds', str(profile_seconds)])
     figures['floor'] = _guarded(lambda argv: floor.measure(), [], 'floor')
@@ -195,23 +200,27 @@ def _ms(value: float) -> str:
 def realtime_table(runs: list) -> list[str]:
     """The realtime runs (with the experiment recording) as a Markdown table."""
     lines = ['| run | load before | policy (plant) | answered | p99 latency | p99 period error '
-             '| skipped | twins | CPU/tick plant | controller | experiment | total | total / raw '
-             'ping-pong side | controller / raw ping-pong side | all targets |',
-             '|' + ' --- |' * 15]
+             '| skipped | twins | CPU/tick plant | controller | plant + controller composed '
+             '| experiment | total | total / raw ping-pong side | controller / raw ping-pong side '
+             '| all targets |',
+             '|' + ' --- |' * 16]
     for i, run in enumerate(runs, 1):
         loop, cpu = run['recording']['loop'], run['recording']['cpu']
 
         def us(role, cpu=cpu):
             return f'{cpu[role]:.0f} us' if role in cpu else '-'
 
+        policies = run['recording']['policies']
+        policy = policies.get('plant', policies.get(COMPOSED, '?'))
+        ratio = cpu.get('controller_ratio')
         lines.append(
-            f'| {i} | {run["load_before"]} | {run["recording"]["policies"].get("plant", "?")} '
+            f'| {i} | {run["load_before"]} | {policy} '
             f'| {100 * loop["answered"]:.3f} % | {_ms(loop["latency_p99_ms"])} '
             f'| {_ms(loop["period_error_p99_ms"])} | {100 * loop["skipped_fraction"]:.3f} % '
             f'| {"met" if run["recording"]["twins_met"] else "NOT met"} | {us("plant")} '
-            f'| {us("controller")} | {us("experiment")} | {us("total")} '
+            f'| {us("controller")} | {us(COMPOSED)} | {us("experiment")} | {us("total")} '
             f'| {cpu.get("total_ratio", float("nan")):.2f} '
-            f'| {cpu.get("controller_ratio", float("nan")):.2f} '
+            f'| {"-" if ratio is None else f"{ratio:.2f}"} '
             f'| {"met" if run["met"] else "NOT met"} |')
     return lines
 
@@ -232,9 +241,9 @@ def alone_lines(runs: list) -> list[str]:
         loop, cpu = run['alone']['loop'], run['alone']['cpu']
         lines.append(f'- run {i}, plant + controller alone: {100 * loop["answered"]:.3f} % '
                      f'answered, p99 latency {_ms(loop["latency_p99_ms"])}, p99 period error '
-                     f'{_ms(loop["period_error_p99_ms"])}; CPU per tick plant '
-                     f'{cpu.get("plant", float("nan")):.0f} us, controller '
-                     f'{cpu.get("controller", float("nan")):.0f} us')
+                     f'{_ms(loop["period_error_p99_ms"])}; CPU per tick ' + ', '.join(
+                         f'{role} {cpu[role]:.0f} us' for role in ('plant', 'controller', COMPOSED)
+                         if role in cpu))
     return lines
 
 
@@ -262,9 +271,11 @@ def graph_block(figures: dict) -> list[str]:
     lines += [f'| {style} | {rate:.0f} | {cpu:.0f} us |' for style, (rate, cpu) in pp.items()]
     lines += ['', '### Lockstep (bench/bench_lockstep.py, SCHED_FIFO 10)', '',
               *lockstep_lines(figures['lockstep'])]
-    for key, label in (('fifo', 'SCHED_FIFO 10 (as tools/launch_graph.py and the README\'s '
-                        'commands start plant and controller)'),
-                       ('normal', 'normal priority (the nodes\' default)')):
+    for key, label in (('fifo', 'plant and controller composed, SCHED_FIFO 10 (as '
+                        'tools/launch_graph.py and the README\'s commands start them)'),
+                       ('normal', 'composed, normal priority (the nodes\' default)'),
+                       ('two_processes', 'plant and controller as two processes (composed:=false,'
+                        ' the physical rig\'s topology), SCHED_FIFO 10')):
         failed = [run['error'] for run in figures[key] if 'error' in run]
         runs = [run for run in figures[key] if 'error' not in run]
         lines += ['', f'### Real time with the experiment recording, {label}', '',
@@ -276,7 +287,8 @@ def graph_block(figures: dict) -> list[str]:
               + '. Targets (issue 21): answered >= 99.9 %, p99 latency <= 1 ms, p99 period '
               'error <= 0.5 ms, skipped <= 0.1 %, every trial within Ts 2 ms, OS 0.2 pp, Fmax '
               '0.5 % of its batch twin, CPU per tick (plant + controller + experiment) <= 450 '
-              'us, controller <= 1.3 x the raw ping-pong\'s CPU per side.']
+              'us, controller <= 1.3 x the raw ping-pong\'s CPU per side (where it is a process '
+              'of its own: the two-process run).']
     if figures.get('profile'):
         profile = figures['profile']
         lines += ['', '### Where a tick goes (one realtime run recording)', '',

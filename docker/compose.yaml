@@ -3,8 +3,10 @@
 #   mkdir -p results    # else docker creates it for root, and the experiment (uid 1000) cannot write
 #   docker compose -f docker/compose.yaml up --build --abort-on-container-exit \
 #       --exit-code-from experiment
-# The same nodes, parameters and files as src/pneu_bringup/launch/rig.launch.xml, which runs
-# them in one container (the image's default command); compose cannot read the launch file, so
+# The same nodes, parameters and files as src/pneu_bringup/launch/rig.launch.xml with
+# composed:=false (a node a container, so a valve driver's container can take the plant's place);
+# the launch file itself runs in one container (the image's default command), with plant and
+# controller composed in one process by default. Compose cannot read the launch file, so
 # tests/test_launch.py proves that the two agree. The experiment starts once the plant is
 # healthy, i.e. active (docker/healthcheck.sh).
 #

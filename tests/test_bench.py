@@ -57,7 +57,7 @@ def test_a_failed_benchmark_is_one_line_on_the_page_and_the_others_still_render(
 
     monkeypatch.setattr(floor, 'lines', broken)
     figures = {'pingpong': {}, 'pingpong_load': '1.00', 'lockstep': {'error': 'lockstep failed'},
-               'fifo': [], 'normal': [], 'floor': {'forms': {}},
+               'fifo': [], 'normal': [], 'two_processes': [], 'floor': {'forms': {}},
                'driver_double': {'error': 'bench_driver_double failed: no double'},
                'container': {'skip': 'no podman here'}}
     page = '\n'.join(run_all.graph_block(figures))

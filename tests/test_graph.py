@@ -1,4 +1,5 @@
-"""The node graph over real topics: plant and controller as `ros2 run` processes.
+"""The node graph over real topics: plant and controller as `ros2 run` processes, two or
+composed in one (`pneu_bringup emulated_rig`).
 
 The lockstep graph must give exactly what the batch path gives (same plant and controller code,
 same stepping), the MCAP replay must give the same metrics again, bad parameters must be
@@ -31,11 +32,19 @@ pytestmark = pytest.mark.graph
 DURATION = 1.0  # [s] of plant time per trial
 
 
-@pytest.fixture(scope='module')
-def graph(tmp_path_factory):
+# Plant and controller as two processes (the physical rig's topology, composed:=false) and
+# composed in one (the launch file's default for the emulator): the same graph to the experiment.
+FORMS = {
+    'two-processes': [('pneu_plant', 'plant', '-p', 'clock_mode:=lockstep'),
+                      ('pneu_fuzzy_controller', 'controller')],
+    'composed': [('pneu_bringup', 'emulated_rig', '-p', 'clock_mode:=lockstep')],
+}
+
+
+@pytest.fixture(scope='module', params=list(FORMS))
+def graph(request, tmp_path_factory):
     logs = open(tmp_path_factory.mktemp('logs') / 'nodes.log', 'wb')  # noqa: SIM115
-    nodes = [ros2_run('pneu_plant', 'plant', '-p', 'clock_mode:=lockstep', log=logs),
-             ros2_run('pneu_fuzzy_controller', 'controller', log=logs)]
+    nodes = [ros2_run(*command, log=logs) for command in FORMS[request.param]]
     # Ready when both say so (a cold, loaded machine takes seconds to import and compile).
     wait_for_log(logs.name, ['plant up', 'controller up'], timeout=120.0)
     yield nodes

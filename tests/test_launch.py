@@ -20,11 +20,15 @@ GRAPH = launch.read(LAUNCH)
 DEFAULTS = launch.argument_values(GRAPH, {})
 NODE_MODULES = {'plant': 'pneu_plant.plant_node',
                 'controller': 'pneu_fuzzy_controller.controller_node',
+                'emulated_rig': 'pneu_bringup.emulated_rig',
                 'experiment': 'pneu_experiment.node'}
 # What the launch file sets on purpose, unlike the node's own default: the deterministic clock
 # (the plant alone defaults to its realtime clock), and SCHED_FIFO where permitted.
-DIFFERENT_DEFAULTS = {('plant', 'clock_mode'): 'lockstep', ('plant', 'realtime_priority'): 10,
-                      ('controller', 'realtime_priority'): 10}
+DIFFERENT_DEFAULTS = {(executable, name): value
+                      for executable in ('plant', 'controller', 'emulated_rig')
+                      for name, value in (('clock_mode', 'lockstep'), ('realtime_priority', 10))}
+# docker/compose.yaml runs a node a container: the launch file's graph with composed:=false.
+COMPOSE_VALUES = launch.argument_values(GRAPH, {'composed': 'false'})
 
 
 def source_share(package: str) -> str:
@@ -44,9 +48,16 @@ def node_params(executable: str, find_share=source_share) -> dict:
 
 
 def program_params(executable: str) -> dict:
-    """{name: Param} the node declares (its NodeProgram's table)."""
-    module = __import__(NODE_MODULES[executable], fromlist=['PROGRAM'])
-    return {param.name: param for param in module.PROGRAM.params}
+    """{name: Param} the node declares (its NodeProgram's table; a process of several nodes:
+    those of all of them)."""
+    program = __import__(NODE_MODULES[executable], fromlist=['PROGRAM']).PROGRAM
+    tables = program.nodes.values() if program.nodes else [program.params]
+    return {param.name: param for table in tables for param in table}
+
+
+def started(values: dict) -> list:
+    """The executables the launch file starts with these argument values."""
+    return [n.executable for n in GRAPH.nodes if launch.runs(n, values, source_share)]
 
 
 def test_every_var_is_a_declared_arg():
@@ -67,30 +78,44 @@ def test_the_trial_duration_is_the_one_of_the_design_module():
     assert program_params('experiment')['duration'].default == DEFAULT_DURATION
 
 
-def test_the_graph_is_the_three_nodes_of_declared_executables():
+def test_the_graph_is_the_nodes_of_declared_executables():
     declared = console_scripts()
     pairs = {(node.package, node.executable) for node in GRAPH.nodes}
     assert pairs == {('pneu_plant', 'plant'), ('pneu_fuzzy_controller', 'controller'),
-                     ('pneu_experiment', 'experiment')}
+                     ('pneu_bringup', 'emulated_rig'), ('pneu_experiment', 'experiment')}
     assert pairs <= declared
     for node in GRAPH.nodes:
-        assert node.name == node.executable  # the names the experiment looks for
+        # the names the experiment looks for; the composed process names its two nodes itself
+        assert node.name == (None if node.executable == 'emulated_rig' else node.executable)
 
 
 def test_the_experiment_ends_the_launch():
     assert GRAPH.node('experiment').on_exit == 'shutdown'
-    assert all(GRAPH.node(e).on_exit is None for e in ('plant', 'controller'))
+    assert all(GRAPH.node(e).on_exit is None for e in ('plant', 'controller', 'emulated_rig'))
 
 
-@pytest.mark.parametrize('rig, started', [
-    pytest.param('emulator', ['plant', 'controller', 'experiment'], id='emulator'),
-    pytest.param('physical', ['controller', 'experiment'], id='physical'),
+@pytest.mark.parametrize('given, expected', [
+    pytest.param({}, ['emulated_rig', 'experiment'], id='emulator-composed'),
+    pytest.param({'composed': 'false'}, ['plant', 'controller', 'experiment'],
+                 id='emulator-two-processes'),
+    pytest.param({'rig': 'physical'}, ['controller', 'experiment'], id='physical'),
+    pytest.param({'rig': 'physical', 'composed': 'false'}, ['controller', 'experiment'],
+                 id='physical-composed-false'),
 ])
-def test_the_plant_runs_only_for_the_emulator(rig, started):
-    values = launch.argument_values(GRAPH, {'rig': rig})
-    assert [n.name for n in GRAPH.nodes if launch.runs(n, values, source_share)] == started
-    assert DEFAULTS['rig'] == 'emulator'
-    assert rig in program_params('experiment')['rig'].choices
+def test_the_plant_runs_only_for_the_emulator(given, expected):
+    assert started(launch.argument_values(GRAPH, given)) == expected
+    assert DEFAULTS['rig'] == 'emulator' and DEFAULTS['composed'] == 'true'
+    assert given.get('rig', 'emulator') in program_params('experiment')['rig'].choices
+
+
+def test_the_composed_process_gets_what_the_two_nodes_get():
+    """One home per setting: emulated_rig's parameters and files are the plant's and the
+    controller's, as the two-process graph gives them."""
+    composed = GRAPH.node('emulated_rig')
+    assert composed.params == {**GRAPH.node('plant').params, **GRAPH.node('controller').params}
+    assert composed.params_files == GRAPH.node('plant').params_files + \
+        GRAPH.node('controller').params_files
+    assert '-r' not in launch.ros_args(composed, DEFAULTS, source_share)  # no __node remap
 
 
 @pytest.mark.parametrize('executable', sorted(NODE_MODULES))
@@ -113,10 +138,10 @@ def test_every_param_is_one_the_node_declares_with_a_value_it_accepts(executable
 
 
 def test_every_file_exists_and_is_installed():
-    files = [launch.resolve(f, DEFAULTS, source_share)
-             for node in GRAPH.nodes for f in node.params_files]
-    files += [value for node in GRAPH.nodes
-              for value in node_params(node.executable).values() if value.startswith(str(SRC))]
+    files = {launch.resolve(f, DEFAULTS, source_share)
+             for node in GRAPH.nodes for f in node.params_files}
+    files |= {value for node in GRAPH.nodes
+              for value in node_params(node.executable).values() if value.startswith(str(SRC))}
     assert len(files) == 2
     for file in map(Path, files):
         assert file.is_file(), file
@@ -148,10 +173,10 @@ def compose_command(executable: str) -> tuple:
 
 
 def test_compose_runs_the_nodes_of_the_launch_file():
-    assert set(COMPOSE) == {node.executable for node in GRAPH.nodes}
+    assert set(COMPOSE) == set(started(COMPOSE_VALUES))
 
 
-@pytest.mark.parametrize('executable', sorted(NODE_MODULES))
+@pytest.mark.parametrize('executable', sorted(set(NODE_MODULES) - {'emulated_rig'}))
 def test_compose_starts_the_nodes_as_the_launch_file_does(executable):
     package, params, files = compose_command(executable)
     node = GRAPH.node(executable)

@@ -88,7 +88,8 @@ def test_the_nodes_are_the_launch_files(started, tmp_path, options, given):
     assert f'duration:={given.get("duration", DEFAULT_DURATION)}' in started['experiment'][0]
     assert not started['experiment'][1]  # the experiment talks to the terminal
     assert all(to_log for executable, (_, to_log) in started.items() if executable != 'experiment')
-    assert ('plant' in started) is (given.get('rig', 'emulator') == 'emulator')
+    emulated = {'plant', 'emulated_rig'} & set(started)  # composed by default
+    assert bool(emulated) is (given.get('rig', 'emulator') == 'emulator')
 
 
 # -- the parent-death signal --------------------------------------------------------------------
@@ -199,7 +200,7 @@ def test_a_killed_launcher_leaves_no_node_and_the_same_command_finishes_the_run(
                '--realtime-priority', '0']
     launcher, seen = start_until_trials(command, tmp_path / 'launcher.log', 1)
     try:
-        assert len(seen) >= 3  # plant, controller, experiment (each one process)
+        assert len(seen) >= 2  # plant and controller composed (one process), experiment
         launcher.send_signal(signal.SIGKILL)
         launcher.wait(timeout=10.0)
         killed = time.monotonic()

@@ -3,7 +3,7 @@
 <package format="3">
   <name>pneu_bringup</name>
   <version>0.3.0</version>
-  <description>The rig's node graph: the launch file that starts the plant, the controller and the experiment, the one definition of the graph and its defaults.</description>
+  <description>The rig's node graph: the launch file that starts the plant, the controller and the experiment, the one definition of the graph and its defaults; the plant and the controller composed in one process (emulated_rig).</description>
   <maintainer email="pneu-rig@example.org">pneu-rig team</maintainer>
   <license>Apache-2.0</license>
 
@@ -12,10 +12,15 @@
   <exec_depend>pneu_plant</exec_depend>
   <exec_depend>pneu_fuzzy_controller</exec_depend>
   <exec_depend>pneu_experiment</exec_depend>
+  <exec_depend>pneu_runtime</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>launch_xml</exec_depend>
   <exec_depend>ros2launch</exec_depend>
+  <test_depend>pneu_contract</test_depend>
+  <test_depend>rclpy</test_depend>
+  <test_depend>std_msgs</test_depend>
+  <test_depend>std_srvs</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -14,6 +14,11 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.launch.xml')),
     ],
     install_requires=['setuptools'],
+    entry_points={
+        'console_scripts': [
+            'emulated_rig = pneu_bringup.emulated_rig:main',
+        ],
+    },
     # colcon test runs pytest on test/ only for packages that declare it as a test dependency.
     extras_require={'test': ['pytest']},
     zip_safe=False,

@@ -7,6 +7,9 @@
     ros2 launch pneu_bringup rig.launch.xml design:=box_behnken clock_mode:=realtime
     ros2 launch pneu_bringup rig.launch.xml rig:=physical    (no plant: a valve driver is there)
 
+  The emulator's plant and controller run composed in one process (pneu_bringup emulated_rig)
+  unless composed:=false; a physical rig's controller runs alone.
+
   The plant is a managed (lifecycle) node that configures and activates itself when its
   read-only parameter autostart is true (the default), so a plain <node> starts it: in Jazzy,
   launch_ros offers autostart only on the Python LifecycleNode action (launch_ros 0.26.7) and has
@@ -16,7 +19,7 @@
   This file is the one definition of the graph and its defaults. Only the container has ros2
   launch (it is not on PyPI): on the host, tools/launch_graph.py reads this file
   (pneu_bringup.graph) and starts the commands it defines; docker/compose.yaml cannot read it
-  and starts the same three nodes with the same parameters in three containers, which
+  and starts the same nodes with the same parameters in containers, which
   tests/test_launch.py proves, as it checks this file against the packages.
 -->
 <launch>
@@ -32,6 +35,8 @@
   <arg name="duration" default="8.0" description="Time recorded per trial [s]"/>
   <arg name="rig" default="emulator"
        description="emulator: start the plant emulator; physical: a valve driver serves the rig's topics"/>
+  <arg name="composed" default="true"
+       description="true: the emulator's plant and controller in one process (emulated_rig); false: two processes (the physical rig's topology)"/>
   <arg name="autostart" default="true"
        description="The plant configures and activates itself (false: wait for a lifecycle manager)"/>
   <arg name="plant_params" default="$(find-pkg-share pneu_plant)/config/default.yaml"
@@ -43,15 +48,29 @@
   <arg name="realtime_priority" default="10"
        description="SCHED_FIFO priority of plant and controller where permitted (0: off; the container needs rtprio, see the README)"/>
 
+  <!-- The emulator's plant and controller: composed in one process (the default: a third
+       less CPU per tick, bench/README.md), or as two processes with composed:=false. The
+       composed process names its two nodes plant and controller itself (no name attribute:
+       a __node remap would rename both), and each takes the parameters it declares. -->
+  <node pkg="pneu_bringup" exec="emulated_rig" output="screen"
+        if="$(eval '\'$(var rig)\' == \'emulator\' and \'$(var composed)\' == \'true\'')">
+    <param from="$(var plant_params)"/>
+    <param name="clock_mode" value="$(var clock_mode)"/>
+    <param name="autostart" value="$(var autostart)"/>
+    <param name="fis_file" value="$(var fis_file)"/>
+    <param name="realtime_priority" value="$(var realtime_priority)"/>
+  </node>
+
   <node pkg="pneu_plant" exec="plant" name="plant" output="screen"
-        if="$(eval '\'$(var rig)\' == \'emulator\'')">
+        if="$(eval '\'$(var rig)\' == \'emulator\' and \'$(var composed)\' != \'true\'')">
     <param from="$(var plant_params)"/>
     <param name="clock_mode" value="$(var clock_mode)"/>
     <param name="autostart" value="$(var autostart)"/>
     <param name="realtime_priority" value="$(var realtime_priority)"/>
   </node>
 
-  <node pkg="pneu_fuzzy_controller" exec="controller" name="controller" output="screen">
+  <node pkg="pneu_fuzzy_controller" exec="controller" name="controller" output="screen"
+        if="$(eval '\'$(var rig)\' == \'physical\' or \'$(var composed)\' != \'true\'')">
     <param name="fis_file" value="$(var fis_file)"/>
     <param name="realtime_priority" value="$(var realtime_priority)"/>
   </node>

@@ -41,7 +41,8 @@ class Node:
 
     ``params`` maps a parameter's name to its value; ``params_files`` are the ``<param from>``
     files; ``condition`` is the ``if`` attribute (None: always); ``on_exit`` is e.g.
-    ``'shutdown'`` for the node whose exit ends the launch.
+    ``'shutdown'`` for the node whose exit ends the launch; ``name`` is None for a process that
+    names its nodes itself.
     """
 
     package: str
@@ -193,8 +194,8 @@ def runs(node: Node, values: dict, find_share: Callable[[str], str]) -> bool:
 
 
 def ros_args(node: Node, values: dict, find_share: Callable[[str], str]) -> list:
-    """The node's ``--ros-args`` as ros2 launch gives them: its name, its parameters files, then
-    its parameters (a later setting wins, as in the file).
+    """The node's ``--ros-args`` as ros2 launch gives them: its name (if it has one), its
+    parameters files, then its parameters (a later setting wins, as in the file).
 
     Parameters
     ----------
@@ -210,7 +211,8 @@ def ros_args(node: Node, values: dict, find_share: Callable[[str], str]) -> list
     list of str
         The arguments after ``--ros-args``.
     """
-    args = ['-r', f'__node:={node.name}']
+    # A node without a name names its nodes itself (emulated_rig: a remap would rename both).
+    args = ['-r', f'__node:={node.name}'] if node.name else []
     for params_file in node.params_files:
         args += ['--params-file', resolve(params_file, values, find_share)]
     for name, value in node.params.items():

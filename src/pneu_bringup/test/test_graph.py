@@ -37,8 +37,17 @@ def small(tmp_path):
 def test_the_launch_file_starts_plant_controller_and_experiment():
     nodes = launch.read(LAUNCH).nodes
     assert [(n.package, n.executable) for n in nodes] == [
-        ('pneu_plant', 'plant'), ('pneu_fuzzy_controller', 'controller'),
-        ('pneu_experiment', 'experiment')]
+        ('pneu_bringup', 'emulated_rig'), ('pneu_plant', 'plant'),
+        ('pneu_fuzzy_controller', 'controller'), ('pneu_experiment', 'experiment')]
+
+
+def test_a_node_without_a_name_gets_no_node_remap(tmp_path):
+    path = tmp_path / 'unnamed.launch.xml'
+    path.write_text('<launch><node pkg="pkg" exec="both"><param name="a" value="1"/></node>'
+                    '</launch>')
+    graph = launch.read(path)
+    assert graph.node('both').name is None
+    assert launch.ros_args(graph.node('both'), {}, share) == ['-p', 'a:=1']
 
 
 def test_a_node_gets_its_name_files_and_parameters(small):

@@ -67,6 +67,7 @@ class ControllerNode(Node):
         self.fis_file = values['fis_file']
         self.controller = self._build(self.fis_file, values['error_gain'],
                                       values['derivative_gain'])
+        self.fis_valve = self._fis_valve(self.controller)
         self.stroke = values['stroke']
         self.scheduling = (values['realtime_priority'], values['cpu'])
         # Load the compiled inference now: on the first state of the first step it would stall
@@ -104,11 +105,12 @@ class ControllerNode(Node):
         except OSError as error:
             raise ValueError(f'fis_file = {fis_file!r}: {error.strerror or error}') from None
 
-    @property
-    def fis_valve(self) -> ValveRange:
+    @staticmethod
+    def _fis_valve(controller: FuzzyPD) -> ValveRange:
         """The FIS's output range as a valve (the paper's 0-5 V, 2.5 V centre): the FIS speaks
-        it, the valve may take another."""
-        low, high = self.controller.fis.output.range
+        it, the valve may take another. Kept with the controller, not made per state (a
+        ValveRange checks itself when made)."""
+        low, high = controller.fis.output.range
         return ValveRange(low, (low + high) / 2.0, high)
 
     def parameters_callback(self, parameters) -> SetParametersResult:
@@ -132,6 +134,7 @@ class ControllerNode(Node):
             return rejected([f"stroke = {values['stroke']!r} m would leave the active "
                                      f'setpoint {self.setpoint} m outside [0, stroke]'])
         self.controller = controller
+        self.fis_valve = self._fis_valve(controller)
         self.fis_file = values['fis_file']
         self.stroke = values['stroke']
         return rejected([])

@@ -439,10 +439,11 @@ def make_loop(node: PlantNode) -> StreamLoop:
     return StreamLoop(node, [node.command_subscription, node.recorded_subscription])
 
 
-def run(node: PlantNode) -> int:
-    """Spin the node; in realtime, tick on absolute deadlines between the callbacks."""
+def run(node: PlantNode, loop: StreamLoop | None = None) -> int:
+    """Spin the node; in realtime, tick on absolute deadlines between the callbacks. ``loop``:
+    one that also serves nodes composed with the plant (default ``make_loop(node)``)."""
     apply_scheduling(node, *node.scheduling)
-    loop = make_loop(node)
+    loop = loop or make_loop(node)
     try:
         deadline = time.monotonic()
         while not stop_requested():
@@ -461,6 +462,7 @@ def spin_once(node: PlantNode, loop: StreamLoop, deadline: float,
     [s]; returns the next deadline."""
     if node.clock_mode == 'lockstep':
         loop.spin_once(min(timeout, LOCKSTEP_RESEND_TIMEOUT / 5))
+        loop.take_local()  # a controller composed with the plant: its answer is there
         node.tick_when_recorded()
         node.resend_unanswered()
         return deadline
@@ -472,6 +474,7 @@ def spin_once(node: PlantNode, loop: StreamLoop, deadline: float,
         if now < deadline:
             time.sleep(deadline - now)
         deadline = node.realtime_step(time.monotonic())
+        loop.take_local()  # a controller composed with the plant: its answer is there
         if time.monotonic() < deadline:
             return deadline
         # Still behind: one pass anyway, or a loop that cannot keep up would read no command

@@ -35,12 +35,19 @@ class StreamLoop:
     drains every queue in one go (the queues must hold that period's messages); a stream's
     ``batch_callback`` gets the whole pass's messages at once.
 
+    Nodes composed in one process (``others``: the plant and the controller of the emulator)
+    share one loop: its full wait set and executor hold every node's entities, and ``streams``
+    may belong to any of them.
+
     Parameters
     ----------
     node : rclpy.node.Node
         The node; its entities may change (the full wait set is sized again when they do).
     streams : sequence of rclpy.subscription.Subscription
-        Subscriptions of ``node`` whose messages are taken without the executor.
+        Subscriptions of ``node`` (or of ``others``) whose messages are taken without the
+        executor.
+    others : sequence of rclpy.node.Node
+        More nodes of the same context served by this loop.
     """
 
     HOUSEKEEPING_PERIOD = 1.0  # [s]
@@ -48,10 +55,12 @@ class StreamLoop:
     # set; a future's done-callbacks wait for housekeeping: callers poll future.done())
     POLL_INTERVAL = 0.005
 
-    def __init__(self, node, streams=()):
+    def __init__(self, node, streams=(), others=()):
         self.node = node
+        self.nodes = (node, *others)
         self.executor = SingleThreadedExecutor(context=node.context)
-        self.executor.add_node(node)
+        for member in self.nodes:
+            self.executor.add_node(member)
         self.batch_period = 0.0  # [s]
         self._context = node.context.handle
         self._streams = {}  # handle pointer -> (subscription, callback, with info, batch)
@@ -95,14 +104,29 @@ class StreamLoop:
         wait_set.wait(int(wait * 1e9))
         return bool(self.take_streams(wait_set.get_ready_entities('subscription')))
 
+    def take_local(self) -> bool:
+        """Take what the streams hold now, without a wait set, and poll the rest when due; for
+        nodes composed in one process (``others``), whose answers to each other are there at
+        once: Fast DDS delivers within the process in the publishing call, so a state published
+        and answered in the same process costs no wake-up and no wait-set pass. A loop of one
+        node does nothing (its peers' messages come from other processes, later). Returns True
+        if a message was taken."""
+        if len(self.nodes) == 1:
+            return False
+        taken = self.take_streams(with_messages=True)
+        if time.monotonic() >= self._poll_due:
+            self._poll(0.0)
+        return bool(taken)
+
     def _poll(self, timeout: float) -> bool:
         """Wait at most ``timeout`` [s] on the full wait set; take the streams that are ready and
         run an executor pass if anything else is (or housekeeping is due). True if anything
         was handled. The next poll is due at once if anything besides the streams was ready
         (an executor pass runs one callback), else after ``POLL_INTERVAL`` (``batch_period``)."""
-        node = self.node
-        subscriptions, timers = list(node.subscriptions), list(node.timers)
-        clients, services = list(node.clients), list(node.services)
+        subscriptions = [entity for node in self.nodes for entity in node.subscriptions]
+        timers = [entity for node in self.nodes for entity in node.timers]
+        clients = [entity for node in self.nodes for entity in node.clients]
+        services = [entity for node in self.nodes for entity in node.services]
         shape = (len(subscriptions), len(timers), len(clients), len(services))
         if not any(shape):  # rcl refuses to wait on nothing
             time.sleep(timeout)
@@ -134,15 +158,17 @@ class StreamLoop:
         self._poll_due = now if other else now + (self.batch_period or self.POLL_INTERVAL)
         return bool(handled or other)
 
-    def take_streams(self, ready=None) -> list:
+    def take_streams(self, ready=None, with_messages: bool = False) -> list:
         """Take every message waiting on the streams (those in ``ready``, a list of handle
-        pointers; default all) and run their callbacks; return the pointers taken from."""
+        pointers; default all), in the order they were added, and run their callbacks; return
+        the pointers taken from (``with_messages``: only those that held a message)."""
         taken_from = []
         for pointer, (subscription, callback, with_info, batch) in self._streams.items():
             if ready is not None and pointer not in ready:
                 continue
-            taken_from.append(pointer)
             taken = take_messages(subscription, with_info=True)
+            if taken or not with_messages:
+                taken_from.append(pointer)
             if batch is not None:
                 if taken:
                     batch(taken)
@@ -155,7 +181,8 @@ class StreamLoop:
         return taken_from
 
     def close(self) -> None:
-        self.executor.remove_node(self.node)
+        for member in self.nodes:
+            self.executor.remove_node(member)
         self.executor.shutdown(timeout_sec=0.0)
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -290,26 +290,61 @@ def check_startup(params: Sequence[Param], node_name: str, argv: Sequence[str]) 
     """Reject, before any node starts, unknown names (with the closest known one), values of
     the wrong type or outside their range, and params files that do not exist or do not
     parse."""
-    table = {p.name: p for p in (*BUILTIN_PARAMS, *params)}
+    check_startup_nodes({node_name: params}, argv)
+
+
+def check_startup_nodes(nodes: Mapping[str, Sequence[Param]], argv: Sequence[str]) -> None:
+    """``check_startup`` for a process of several nodes (``nodes``: {node name: its
+    parameters}). A setting addresses nodes (a plain ``-p``: all of them; a ``-p NODE:`` one: that
+    one; a params file section: those it matches) and gives those it is not overridden in
+    (rcl's order) their value: it must be a parameter of at least one of them, and each that has
+    it checks the value. A ``-r __node:=`` remap would give every node of the process one name:
+    refused when there are several."""
+    tables = {name: {p.name: p for p in (*BUILTIN_PARAMS, *params)}
+              for name, params in nodes.items()}
     overrides, files, remapped, namespace = ros_arguments(argv)
-    node_name = remapped or node_name
-    given = []
+    if remapped and len(tables) > 1:
+        raise StartupError(f'-r __node:={remapped}: would rename all of this process\'s nodes '
+                           f'({", ".join(tables)}) to one name')
+    if remapped:
+        tables = {remapped: next(iter(tables.values()))}
+    # Each node's value of a name is the one rcl gives it: the params files in order, then the
+    # -p overrides in order, a later one winning (a plain -p and a NODE:-prefixed one alike).
+    settings = []  # (where, name, value, the nodes it is addressed to)
     for path in files:
-        given += [(name, value, f'{path}: ') for name, value in
-                  params_file_values(path, node_name, namespace or '/').items()]
+        in_file = {}  # (name, repr(value)) -> (value, the nodes the file gives it)
+        for node_name in tables:
+            for name, value in params_file_values(path, node_name, namespace or '/').items():
+                in_file.setdefault((name, repr(value)), (value, []))[1].append(node_name)
+        settings += [(f'{path}: ', name, value, nodes)
+                     for (name, _), (value, nodes) in in_file.items()]
     for name, value in overrides.items():
         target, _, name = name.rpartition(':')
-        if not target or target == node_name:
-            given.append((name, value, '-p '))
-    for name, value, where in given:
-        if name.startswith(BUILTIN_PREFIXES):
-            continue
-        if name not in table:
-            close = difflib.get_close_matches(name, list(table), n=1)
-            hint = f'; did you mean {close[0]!r}?' if close else ''
-            raise StartupError(f'{where}{name!r} is not a parameter of {node_name}{hint} '
-                               f'(see --help)')
-        problem = table[name].problem(value)
+        settings.append(('-p ', name, value, [node for node in tables
+                                               if not target or target == node]))
+    final = {}  # (node, name) -> index of the setting that gives the node its value
+    for index, (_, name, _, nodes) in enumerate(settings):
+        final.update(((node, name), index) for node in nodes)
+    reaches = {}  # index -> the nodes whose value it is
+    for (node, _), index in final.items():
+        reaches.setdefault(index, []).append(node)
+    for index, reached in reaches.items():
+        where, name, value, _ = settings[index]
+        if not name.startswith(BUILTIN_PREFIXES):
+            _check_setting(where, name, value, {node: tables[node] for node in reached})
+
+
+def _check_setting(where: str, name: str, value, tables: dict) -> None:
+    """One setting against the tables of the nodes it reaches ({node name: {name: Param}})."""
+    owners = [table[name] for table in tables.values() if name in table]
+    if not owners:
+        known = sorted({known for table in tables.values() for known in table})
+        close = difflib.get_close_matches(name, known, n=1)
+        hint = f'; did you mean {close[0]!r}?' if close else ''
+        raise StartupError(f'{where}{name!r} is not a parameter of {" or ".join(tables)}'
+                           f'{hint} (see --help)')
+    for param in owners:
+        problem = param.problem(value)
         if problem:
             raise StartupError(where + problem)
 

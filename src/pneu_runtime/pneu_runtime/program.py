@@ -18,7 +18,7 @@ import re
 import signal
 import sys
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import rclpy
@@ -28,7 +28,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 
 from pneu_runtime.loop import StreamLoop
-from pneu_runtime.params import Param, StartupError, _one_line, check_startup
+from pneu_runtime.params import Param, StartupError, _one_line, check_startup_nodes
 from pneu_runtime.scheduling import tighten_timer_slack
 from pneu_runtime.status import ExitStatus
 
@@ -49,7 +49,10 @@ class NodeProgram:
     ``run(node)`` does the node's work (default: spin until stopped) and returns the exit status;
     ``interrupted_status`` is the status of a run stopped by SIGINT/SIGTERM (0 for a server,
     130 for a job such as the experiment, whose caller must tell an interrupted run from a
-    finished one).
+    finished one). A process of several nodes (``nodes``: {node name: its parameters}, in
+    place of ``node_name``'s ``params``) checks its arguments against each
+    (``check_startup_nodes``); ``build()`` then returns one object whose ``destroy_node()``
+    destroys them all.
     """
 
     executable: str
@@ -58,11 +61,14 @@ class NodeProgram:
     params: Sequence[Param]
     examples: Sequence[str] = ()
     interrupted_status: int = 0
+    nodes: Mapping[str, Sequence[Param]] | None = None
 
     def help(self) -> str:
         lines = [f'usage: ros2 run {self.executable} [-h] [--ros-args [-p NAME:=VALUE]... '
-                 '[--params-file FILE]]', '', self.summary.strip(), '', 'parameters:']
-        lines += [p.help_line() for p in self.params]
+                 '[--params-file FILE]]', '', self.summary.strip()]
+        for name, params in (self.nodes or {'': self.params}).items():
+            lines += ['', f'parameters of {name} (-p {name}:NAME:=VALUE for it alone):'
+                      if name else 'parameters:', *(p.help_line() for p in params)]
         if self.examples:
             lines += ['', 'examples:'] + [f'  {e}' for e in self.examples]
         return '\n'.join(lines)
@@ -75,7 +81,7 @@ class NodeProgram:
             print(self.help())
             return 0
         try:
-            check_startup(self.params, self.node_name, argv)
+            check_startup_nodes(self.nodes or {self.node_name: self.params}, argv)
         except StartupError as error:
             print(f'{self.node_name}: {_one_line(error)}', file=sys.stderr)
             return ExitStatus.USAGE

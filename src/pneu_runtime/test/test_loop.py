@@ -202,3 +202,90 @@ def test_batch_mode_does_not_wake_per_message(rig):
     assert elapsed >= 0.4  # (the poll, not the first message, ended the pass)
     assert len(batches) == 1 and len(batches[0]) >= 2, [len(batch) for batch in batches]
     loop.close()
+
+
+# -- several nodes of one process in one loop (the emulator's plant and controller) ------------
+
+OTHER_TIMER_PERIOD = 0.02  # [s]
+
+
+@pytest.fixture()
+def composed(rig):
+    """``rig`` and another node of its context (as the controller beside the plant): a service,
+    a timer and a stream of its own, with the peer's client and publisher for them."""
+    other = rclpy.create_node('loop_other', context=rig.node.context)
+    rig.other, rig.other_received, rig.ticks = other, [], []
+    rig.other_subscription = other.create_subscription(
+        JointState, 'other_stream', lambda data, info: rig.other_received.append((data, info)),
+        READER_QOS, raw=True)
+    other.create_service(Trigger, 'other_service', _answer)
+    other.create_timer(OTHER_TIMER_PERIOD, lambda: rig.ticks.append(time.monotonic()))
+    rig.other_publisher = rig.peer.create_publisher(JointState, 'other_stream', WRITER_QOS)
+    rig.other_client = rig.peer.create_client(Trigger, 'other_service')
+    try:
+        yield rig
+    finally:
+        other.destroy_node()
+
+
+def _other_discovered(rig, loop):
+    deadline = time.monotonic() + DISCOVERY
+    while time.monotonic() < deadline and not (
+            rig.other_publisher.get_subscription_count() and rig.other_client.service_is_ready()):
+        loop.spin_once(0.01)
+        rig.executor.spin_once(timeout_sec=0.0)
+    assert rig.other_publisher.get_subscription_count() and rig.other_client.service_is_ready()
+
+
+@pytest.mark.parametrize('streams', ['of the node', 'none'])
+def test_the_other_nodes_service_is_served_within_a_poll(composed, streams):
+    """A request to a node composed with the loop's own is answered within the poll interval
+    (plus SLACK), as one to the node itself: its service is in the poll and the executor."""
+    rig = composed
+    loop = StreamLoop(rig.node, [rig.subscription] if streams == 'of the node' else [],
+                      others=[rig.other])
+    _other_discovered(rig, loop)
+    other = types.SimpleNamespace(client=rig.other_client, executor=rig.executor)
+    assert _call(other, loop, 2.0) < 2 * loop.POLL_INTERVAL + SLACK
+    loop.close()
+
+
+def test_the_other_nodes_timer_runs_in_the_loops_polls(composed):
+    """The other node's timer (the controller's 1 Hz /diagnostics, here every 20 ms) runs from
+    the polls between the streams' waits: at least half its ticks (the rest: a loaded
+    machine) in 0.5 s of passes."""
+    rig = composed
+    loop = StreamLoop(rig.node, [rig.subscription], others=[rig.other])
+    _other_discovered(rig, loop)
+    rig.ticks.clear()
+    start = time.monotonic()
+    while time.monotonic() - start < 0.5:
+        loop.spin_once(0.1)
+    assert len(rig.ticks) >= 0.5 * 0.5 / OTHER_TIMER_PERIOD, len(rig.ticks)
+    loop.close()
+
+
+@pytest.mark.parametrize('form', ['per message', 'batch'])
+def test_the_other_nodes_stream_is_taken_by_the_loop(composed, form):
+    """A stream of the other node (the controller's states) is taken as the node's own are:
+    every message once, with its receive timestamp [ns], and (batch) never by an executor
+    pass, though the other node is in the loop's executor."""
+    rig = composed
+    loop = StreamLoop(rig.node, [rig.subscription], others=[rig.other])
+    batches = []
+    loop.add_stream(rig.other_subscription, batches.append if form == 'batch' else None)
+    _other_discovered(rig, loop)
+    sent = [_state(stamp) for stamp in range(1, 21)]
+    for data in sent:
+        rig.other_publisher.publish(data)
+    deadline = time.monotonic() + DISCOVERY
+    taken = rig.other_received if form == 'per message' else []
+    while len(taken) < len(sent) and time.monotonic() < deadline:
+        loop.spin_once(0.01)
+        if form == 'batch':
+            taken = [item for batch in batches for item in batch]
+    assert [data for data, _ in taken] == sent
+    assert all(info['received_timestamp'] > 0 for _, info in taken)
+    if form == 'batch':
+        assert not rig.other_received
+    loop.close()

@@ -1,6 +1,7 @@
 """Stopping on signals (the flag handlers of ``init`` and the interrupting block) and the
 start-up checks: parameter values typed as rcl types them, bad values, names and params files
-rejected in one line naming the parameter or the file."""
+rejected in one line naming the parameter or the file, for one node or for a process of several
+(``check_startup_nodes``, the help of such a ``NodeProgram``)."""
 
 import math
 import os
@@ -14,11 +15,13 @@ from pneu_runtime.params import (
     Param,
     StartupError,
     check_startup,
+    check_startup_nodes,
     declare,
     parameter_value,
     section_matches,
 )
-from pneu_runtime.program import stop_signals_interrupt
+from pneu_runtime.program import NodeProgram, stop_signals_interrupt
+from pneu_runtime.status import ExitStatus
 
 
 @pytest.fixture()
@@ -168,3 +171,128 @@ def test_an_override_rclpy_refuses_becomes_a_one_line_startup_error():
         node.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+# -- start-up checks of a process of several nodes ---------------------------------------------
+
+# The plant and the controller of one process (pneu_bringup emulated_rig), cut down: each has
+# parameters of its own, and both have 'stroke', with different ranges (so that each owner's
+# check shows).
+CONTROLLER_PARAMS = [Param('error_gain', 70.0, 'Ke', 1e-6, 1e6, unit='1/m'),
+                     Param('stroke', 0.2, 'Stroke', 0.001, 1.0, unit='m')]
+RIG = {'plant': [*PARAMS, Param('stroke', 0.2, 'Stroke', 0.001, 5.0, unit='m')],
+       'controller': CONTROLLER_PARAMS}
+
+
+def _check_rig(tmp_path, args, text=None):
+    """check_startup_nodes of RIG for ``--ros-args *args`` (and a params file holding ``text``,
+    if given)."""
+    path = tmp_path / 'rig.yaml'
+    files = []
+    if text is not None:
+        path.write_text(text)
+        files = ['--params-file', str(path)]
+    check_startup_nodes(RIG, ['--ros-args', *args, *files])
+
+
+@pytest.mark.parametrize('args, text', [
+    pytest.param(['-p', 'bore:=0.05'], None, id='plain-p-one-owner'),
+    pytest.param(['-p', 'error_gain:=50.0'], None, id='plain-p-other-owner'),
+    pytest.param(['-p', 'stroke:=0.5'], None, id='plain-p-both-owners'),
+    pytest.param(['-p', 'plant:bore:=0.05', '-p', 'controller:error_gain:=50.0'], None,
+                 id='prefixed-p-own'),
+    pytest.param(['-p', 'experiment:bore:=-1.0'], None, id='prefixed-p-node-elsewhere'),
+    pytest.param(['-p', 'plant:stroke:=4.0'], None, id='prefixed-p-plant-range-only'),
+    pytest.param([], '/**:\n  ros__parameters:\n    bore: 0.05\n    error_gain: 50.0\n',
+                 id='file-all-nodes-one-owner-each'),
+    pytest.param([], 'plant:\n  ros__parameters:\n    bore: 0.05\ncontroller:\n'
+                 '  ros__parameters:\n    error_gain: 50.0\n', id='file-node-sections'),
+    pytest.param([], 'experiment:\n  ros__parameters:\n    bore: -1.0\n',
+                 id='file-node-elsewhere'),
+    # rcl gives the controller the later, prefixed 0.5 (measured, rclpy 7.1.5: of two -p for a
+    # node the later wins), the plant 2.0: both in range.
+    pytest.param(['-p', 'stroke:=2.0', '-p', 'controller:stroke:=0.5'], None,
+                 id='plain-p-overridden-later-for-one-node'),
+])
+def test_settings_of_a_process_of_several_nodes_pass(tmp_path, args, text):
+    """A setting passes when one node it reaches has it with an allowed value."""
+    _check_rig(tmp_path, args, text)
+
+
+@pytest.mark.parametrize('args, text, words', [
+    pytest.param(['-p', 'boer:=0.05'], None, "-p 'boer' is not a parameter of plant or "
+                 "controller; did you mean 'bore'?", id='plain-p-unknown-to-all'),
+    pytest.param(['-p', 'controller:bore:=0.05'], None,
+                 "-p 'bore' is not a parameter of controller (see --help)",
+                 id='prefixed-p-other-nodes-name'),
+    pytest.param([], 'controller:\n  ros__parameters:\n    bore: 0.05\n',
+                 "rig.yaml: 'bore' is not a parameter of controller (see --help)",
+                 id='file-section-other-nodes-name'),
+    pytest.param([], '/**:\n  ros__parameters:\n    boer: 0.05\n',
+                 "rig.yaml: 'boer' is not a parameter of plant or controller",
+                 id='file-all-nodes-unknown-to-all'),
+    pytest.param(['-p', 'bore:=1.0'], None,
+                 '-p bore = 1.0 m is outside the allowed range [0.001, 0.5] m',
+                 id='plain-p-out-of-owners-range'),
+    pytest.param(['-p', 'controller:error_gain:=0.0'], None,
+                 '-p error_gain = 0.0 1/m is outside the allowed range [1e-06, 1e+06] 1/m',
+                 id='prefixed-p-out-of-owners-range'),
+    pytest.param([], '/**:\n  ros__parameters:\n    error_gain: -1.0\n',
+                 'rig.yaml: error_gain = -1.0 1/m is outside', id='file-out-of-owners-range'),
+    pytest.param(['-p', 'stroke:=2.0'], None,
+                 '-p stroke = 2.0 m is outside the allowed range [0.001, 1] m',
+                 id='plain-p-out-of-one-owners-range'),
+    pytest.param(['-r', '__node:=x'], None,
+                 "-r __node:=x: would rename all of this process's nodes (plant, controller)",
+                 id='node-remap'),
+    # A name the nodes get different values of: each value is checked (the plant gets 9.0 from
+    # the plain -p; the controller 2.0 from the file's /** section).
+    pytest.param(['-p', 'stroke:=9.0', '-p', 'controller:stroke:=0.1'], None,
+                 '-p stroke = 9.0 m is outside the allowed range [0.001, 5] m',
+                 id='plain-p-overridden-for-one-node'),
+    pytest.param([], '/**:\n  ros__parameters:\n    stroke: 2.0\n'
+                 'plant:\n  ros__parameters:\n    stroke: 0.1\n',
+                 'rig.yaml: stroke = 2.0 m is outside the allowed range [0.001, 1] m',
+                 id='file-all-nodes-overridden-for-one-node'),
+    pytest.param(['-p', 'plant:stroke:=3.0', '-p', 'controller:stroke:=3.0'], None,
+                 '-p stroke = 3.0 m is outside the allowed range [0.001, 1] m',
+                 id='prefixed-p-same-value-for-each-node'),
+    pytest.param(['-p', 'controller:stroke:=3.0', '-p', 'plant:stroke:=3.0'], None,
+                 '-p stroke = 3.0 m is outside the allowed range [0.001, 1] m',
+                 id='prefixed-p-same-value-for-each-node-controller-first'),
+])
+def test_bad_settings_of_a_process_of_several_nodes_are_named(tmp_path, args, text, words):
+    """Unknown to every node it reaches, or outside the range of a node that has it: one line
+    naming the setting (and the nodes, or the range)."""
+    with pytest.raises(StartupError) as error:
+        _check_rig(tmp_path, args, text)
+    message = str(error.value)
+    assert words in message and '\n' not in message
+
+
+def test_the_help_of_a_process_of_several_nodes_lists_each_nodes_parameters():
+    program = NodeProgram(executable='pkg rig', node_name='rig', summary='Two nodes.',
+                          params=(), nodes=RIG)
+    text = program.help()
+    plant = text.index('parameters of plant (-p plant:NAME:=VALUE for it alone):')
+    controller = text.index('parameters of controller (-p controller:NAME:=VALUE for it alone):')
+    assert plant < controller
+    for params, start, end in ((RIG['plant'], plant, controller),
+                               (CONTROLLER_PARAMS, controller, len(text))):
+        section = text[start:end]
+        assert all(param.help_line() in section for param in params)
+    assert text.count(RIG['plant'][0].help_line()) == 1  # bore: in the plant's section only
+
+
+def test_a_process_of_several_nodes_refuses_a_bad_setting_before_building(capsys):
+    """NodeProgram.main checks against every node: exit 2, one line, nothing built."""
+    program = NodeProgram(executable='pkg rig', node_name='rig', summary='Two nodes.',
+                          params=(), nodes=RIG)
+
+    def build():
+        raise AssertionError('built despite a bad setting')
+
+    status = program.main(build, ['--ros-args', '-p', 'controller:bore:=0.05'])
+    assert status == ExitStatus.USAGE
+    assert capsys.readouterr().err == ("rig: -p 'bore' is not a parameter of controller "
+                                       "(see --help)\n")
