@@ -151,8 +151,13 @@ def print_cpu(figures: dict, recording: bool) -> None:
         met = figures['controller_ratio'] <= CONTROLLER_CPU_RATIO
         line += (f'\n  controller           {figures["controller_ratio"]:.2f} x raw ping-pong per '
                  f'side  target <= {CONTROLLER_CPU_RATIO} x: {"met" if met else "NOT met"}')
-    line += (f'\n  as the nodes report  plant {figures["plant_reported"]:.0f} us, controller '
-             f'{figures["controller_reported"]:.0f} us (median of their periods)')
+    if COMPOSED in figures:  # both nodes report their one process's CPU: the same figure
+        line += (f'\n  as the nodes report  {figures["plant_reported"]:.0f} us (the plant; the '
+                 f'controller {figures["controller_reported"]:.0f} us: the same process, the '
+                 'median of their periods)')
+    else:
+        line += (f'\n  as the nodes report  plant {figures["plant_reported"]:.0f} us, '
+                 f'controller {figures["controller_reported"]:.0f} us (median of their periods)')
     print(line)
 
 
@@ -161,7 +166,7 @@ def print_periods(statuses) -> None:
             'answered before the next tick', 'latency p50 [ms]', 'latency p99 [ms]',
             'tick period error p99 [ms]', 'tick period error max [ms]', 'gc pause max [ms]')
     print('  periods: ' + ' | '.join(keys))
-    for _, _, _, values in periodic(statuses):
+    for values in (status[3] for status in periodic(statuses)):
         print('    ' + ' | '.join(values.get(key, '-') for key in keys))
 
 

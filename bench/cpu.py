@@ -37,31 +37,42 @@ def scheduling_policy(pid: int) -> str:
             5: 'SCHED_IDLE'}.get(policy, str(policy))
 
 
-def cpu_per_tick(statuses) -> dict:
+def cpu_per_tick(statuses, late=('experiment',)) -> dict:
     """Each sampled process's CPU time per tick [us] over the ticking periods of ``statuses``
     (the plant's periodic statuses, each with its CPU sample as the fifth item). A process
     counts the ticks of the periods it was sampled at both ends of only: one started later or
-    gone earlier (the experiment) is not diluted by periods it was not there for.
+    gone earlier (the experiment) is not diluted by periods it was not there for. A process of
+    ``late`` (the experiment: started while the plant ticks, which it then holds to set up its
+    first trial) counts from the first period after it was sampled in which the plant did not
+    tick throughout: its imports and start-up (a second or two of CPU) are not ticks.
 
     Returns
     -------
     dict
-        role -> CPU per tick [us], and ``'total'`` (their sum); empty without a ticking period.
+        role -> CPU per tick [us], and ``'total'`` (their sum; NaN when a ``late`` process was
+        sampled but no period of its own was found); empty without a ticking period.
     """
-    cpu, ticks = {}, {}
+    cpu, ticks, started, sampled = {}, {}, set(), set()
     for before, after in zip(statuses, statuses[1:], strict=False):
         published = int(float(after[3].get('states published', 0)))
-        if (published < MIN_TICKS or before[3].get('lifecycle state') != 'active'
-                or after[3].get('lifecycle state') != 'active'):
-            continue
+        ticking = (published >= MIN_TICKS and before[3].get('lifecycle state') == 'active'
+                   and after[3].get('lifecycle state') == 'active')
         for role in after[4]:
             spent = after[4][role] - before[4].get(role, float('nan'))
-            if spent == spent:  # NaN: not sampled at both ends, or gone
+            if spent != spent:  # NaN: not sampled at both ends, or gone
+                continue
+            sampled.add(role)
+            if role in late and role not in started:
+                if not ticking:
+                    started.add(role)  # its first hold of the plant: from here on
+                continue
+            if ticking:
                 cpu[role] = cpu.get(role, 0.0) + spent
                 ticks[role] = ticks.get(role, 0) + published
     if not ticks:
         return {}
     result = {role: seconds / ticks[role] * 1e6 for role, seconds in cpu.items()}
+    result.update((role, float('nan')) for role in sampled - set(result))
     result['total'] = sum(result.values())
     return result
 

@@ -10,7 +10,7 @@ The rig's processes stripped to their messages: rclpy, raw CDR from the contract
   the measured window it counts those answered and each answer's latency (receipt minus the
   tick's deadline, as the plant's loop latency);
 * controller: waits on the state (depth 1), answers each with a command of its stamp;
-* recorder: drains the four streams every ``recorder.BATCH_PERIOD`` (10 ms), best effort with
+* recorder: drains the four streams every ``recorder.BATCH_PERIOD`` (20 ms), best effort with
   deep queues (the realtime recorder's QoS), and counts them.
 
 What is left: the middleware, the loops, the wake-ups. Forms (interleaved rounds, after the raw

@@ -4,8 +4,10 @@
 
 py-spy (the issue's choice) cannot sample here: in this container it reads no process memory
 (``py-spy record``: 0 samples, every one an error, also for a process it starts itself). So
-plant and controller run instrumented instead, each in its own process as in the graph, with
-their own ``main``: the functions of the hot path are wrapped, and the CPU time of the main
+plant and controller run instrumented instead, each in its own process (the graph's
+``composed:=false``, a physical rig's topology: composed, the launch file's default for the
+emulator, their rows share one process, whose total the realtime tables give), with their own
+``main``: the functions of the hot path are wrapped, and the CPU time of the main
 thread is read around each (``time.thread_time``; the wrappers add about 1 us a tick):
 
 * ``take``: the rcl takes of the streams (``pneu_runtime.loop.take_messages``);

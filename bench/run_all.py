@@ -45,6 +45,7 @@ import time
 from pathlib import Path
 
 import bench_calibration
+import bench_realtime
 import bench_sweep
 import numba
 import numpy as np
@@ -151,7 +152,6 @@ def bench_graphs(realtime_runs: int, profile_seconds: float) -> dict:
     import bench_container
     import bench_driver_double
     import bench_lockstep
-    import bench_realtime
     import floor
     import pingpong
     import profile_nodes
@@ -225,6 +225,22 @@ def realtime_table(runs: list) -> list[str]:
     return lines
 
 
+def two_process_lines(runs: list) -> list[str]:
+    """The verdict of the two-process runs (composed:=false): the controller's own CPU target,
+    judged only where the controller is a process of its own, and all targets."""
+    runs = [run for run in runs if 'error' not in run]
+    if not runs:
+        return []
+    ratios = [run['recording']['cpu'].get('controller_ratio', float('nan')) for run in runs]
+    met = all(ratio <= bench_realtime.CONTROLLER_CPU_RATIO for ratio in ratios)
+    return ['', f'Plant and controller as two processes, {len(runs)} run(s): the controller '
+            'at ' + ', '.join(f'{ratio:.2f}' for ratio in ratios) + ' x the raw ping-pong\'s '
+            f'CPU per side (target <= {bench_realtime.CONTROLLER_CPU_RATIO} x): '
+            + ('met in these runs (it counts once met in three consecutive runs)' if met
+               else '**not met**') + '; all targets: '
+            + ('met' if all(run.get('met') for run in runs) else '**not met**') + '.']
+
+
 def floor_lines(runs: list) -> list[str]:
     """Each realtime run's own ping-pong, both forms."""
     return [f'- run {i}: message objects {run["floor"]["waitset"][0]:.0f} round trips/s, '
@@ -288,10 +304,12 @@ def graph_block(figures: dict) -> list[str]:
               'error <= 0.5 ms, skipped <= 0.1 %, every trial within Ts 2 ms, OS 0.2 pp, Fmax '
               '0.5 % of its batch twin, CPU per tick (plant + controller + experiment) <= 450 '
               'us, controller <= 1.3 x the raw ping-pong\'s CPU per side (where it is a process '
-              'of its own: the two-process run).']
+              'of its own: the two-process run, below).']
+    lines += two_process_lines(figures['two_processes'])
     if figures.get('profile'):
         profile = figures['profile']
-        lines += ['', '### Where a tick goes (one realtime run recording)', '',
+        lines += ['', '### Where a tick goes (one realtime run recording; plant and controller '
+                  'as two processes)', '',
                   *([f'- {profile["error"]}'] if 'error' in profile else profile)]
     import bench_container
     import bench_driver_double

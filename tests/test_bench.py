@@ -15,6 +15,7 @@ import cpu  # noqa: E402
 import run_all  # noqa: E402
 
 ACTIVE = {'states published': 1000, 'lifecycle state': 'active'}
+HELD = {'states published': 100, 'lifecycle state': 'inactive'}
 NAN = math.nan
 
 
@@ -27,25 +28,34 @@ def _status(samples, diagnostics=ACTIVE):
 @pytest.mark.parametrize('statuses, expected', [
     ([_status({'plant': 0.0}), _status({'plant': 0.4}), _status({'plant': 0.8})],
      {'plant': 400.0}),
-    # the experiment registered one period late and gone before the last: its CPU over its own
-    # period's ticks, not diluted by the periods it was not sampled in
+    # the experiment registered one period late, starting up (0.9 s of CPU) while the plant
+    # ticks, holding the plant for its first trial, and gone before the last: its CPU over its
+    # own ticking periods after the hold, not its start-up, not diluted by the others
     ([_status({'plant': 0.0}), _status({'plant': 0.4, 'experiment': 1.0}),
-      _status({'plant': 0.8, 'experiment': 1.25}), _status({'plant': 1.2, 'experiment': NAN})],
+      _status({'plant': 0.8, 'experiment': 1.9}),
+      _status({'plant': 0.9, 'experiment': 2.0}, HELD),
+      _status({'plant': 1.3, 'experiment': 2.2}),
+      _status({'plant': 1.7, 'experiment': 2.45}), _status({'plant': 2.1, 'experiment': NAN})],
      {'plant': 400.0, 'experiment': 250.0}),
+    # an experiment whose hold of the plant was never seen: no figure, and no total, rather
+    # than its start-up as ticks or a total without it
+    ([_status({'plant': 0.0}), _status({'plant': 0.4, 'experiment': 1.0}),
+      _status({'plant': 0.8, 'experiment': 1.9})], {'plant': 400.0, 'experiment': NAN}),
     # a period in which the plant did not tick throughout does not count
     ([_status({'plant': 0.0}), _status({'plant': 0.9}, {'states published': 10,
                                                         'lifecycle state': 'active'}),
       _status({'plant': 1.3})], {'plant': 400.0}),
     ([_status({'plant': 0.0})], {}),
-], ids=['one-process', 'late-and-gone-process', 'idle-period', 'no-period'])
+], ids=['one-process', 'late-and-gone-process', 'late-process-no-hold', 'idle-period',
+        'no-period'])
 def test_cpu_per_tick_counts_each_process_over_its_own_periods(statuses, expected):
     """CPU per tick [us] within 1e-9 us; the total is the sum of the processes'."""
     found = cpu.cpu_per_tick(statuses)
     if not expected:
         assert found == {}
         return
-    assert found.pop('total') == pytest.approx(sum(expected.values()), abs=1e-9)
-    assert found == pytest.approx(expected, abs=1e-9)
+    assert found.pop('total') == pytest.approx(sum(expected.values()), abs=1e-9, nan_ok=True)
+    assert found == pytest.approx(expected, abs=1e-9, nan_ok=True)
 
 
 def test_a_failed_benchmark_is_one_line_on_the_page_and_the_others_still_render(monkeypatch):

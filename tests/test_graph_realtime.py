@@ -24,15 +24,21 @@ pytestmark = pytest.mark.graph
 DURATION = 1.5  # [s]: the trial below settles in about 0.45 s
 
 
+# Plant and controller as two processes, or composed in one (the launch file's default).
+FORMS = {
+    'two-processes': [('pneu_plant', 'plant', '-p', 'clock_mode:=realtime'),
+                      ('pneu_fuzzy_controller', 'controller')],
+    'composed': [('pneu_bringup', 'emulated_rig', '-p', 'clock_mode:=realtime')],
+}
+
+
 class Graph(list):
     """The node processes; ``stop()`` ends them (each must exit 0) and returns their log."""
 
-    def __init__(self, log_path):
+    def __init__(self, log_path, form: str = 'two-processes'):
         self.log_path = log_path
         self.log = log_path.open('wb')
-        super().__init__([ros2_run('pneu_plant', 'plant', '-p', 'clock_mode:=realtime',
-                                   log=self.log),
-                          ros2_run('pneu_fuzzy_controller', 'controller', log=self.log)])
+        super().__init__([ros2_run(*command, log=self.log) for command in FORMS[form]])
 
     def stop(self) -> str:
         if not self.log.closed:
@@ -43,8 +49,8 @@ class Graph(list):
 
 
 @pytest.fixture()
-def realtime_graph(tmp_path):
-    graph = Graph(tmp_path / 'nodes.log')
+def realtime_graph(request, tmp_path):
+    graph = Graph(tmp_path / 'nodes.log', getattr(request, 'param', 'two-processes'))
     wait_for_log(tmp_path / 'nodes.log', ['plant up', 'controller up'], timeout=120.0)
     yield graph
     graph.stop()
@@ -56,6 +62,7 @@ def design_file(tmp_path):
     return path
 
 
+@pytest.mark.parametrize('realtime_graph', list(FORMS), indirect=True)
 def test_a_realtime_trial_is_recorded_completely_with_its_loop_quality(realtime_graph,
                                                                          tmp_path):
     results = tmp_path / 'results'

@@ -36,7 +36,10 @@
   <arg name="rig" default="emulator"
        description="emulator: start the plant emulator; physical: a valve driver serves the rig's topics"/>
   <arg name="composed" default="true"
-       description="true: the emulator's plant and controller in one process (emulated_rig); false: two processes (the physical rig's topology)"/>
+       description="true: the emulator's plant and controller in one process (emulated_rig); false: two processes (the physical rig's topology)">
+    <choice value="true"/>
+    <choice value="false"/>
+  </arg>
   <arg name="autostart" default="true"
        description="The plant configures and activates itself (false: wait for a lifecycle manager)"/>
   <arg name="plant_params" default="$(find-pkg-share pneu_plant)/config/default.yaml"

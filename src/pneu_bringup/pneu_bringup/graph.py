@@ -28,11 +28,13 @@ _TRUE, _FALSE = ('true', '1'), ('false', '0')  # launch's spellings of a conditi
 
 @dataclasses.dataclass(frozen=True)
 class Arg:
-    """A launch argument: its ``name``, ``default`` (text, unresolved) and ``description``."""
+    """A launch argument: its ``name``, ``default`` (text, unresolved), ``description`` and
+    ``choices`` (its ``<choice value>`` children: the values launch accepts; empty: any)."""
 
     name: str
     default: str
     description: str
+    choices: tuple = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,7 +102,8 @@ def read(path: Path) -> Graph:
         Its arguments and nodes, every text as written (substitutions unresolved).
     """
     root = ElementTree.parse(path).getroot()
-    args = {arg.get('name'): Arg(arg.get('name'), arg.get('default'), arg.get('description'))
+    args = {arg.get('name'): Arg(arg.get('name'), arg.get('default'), arg.get('description'),
+                                 tuple(choice.get('value') for choice in arg.iter('choice')))
             for arg in root.iter('arg')}
     nodes = tuple(Node(
         package=node.get('pkg'), executable=node.get('exec'), name=node.get('name'),
@@ -128,12 +131,18 @@ def argument_values(graph: Graph, given: dict) -> dict:
     Raises
     ------
     ValueError
-        For a name the launch file does not declare (the message lists those it does).
+        For a name the launch file does not declare (the message lists those it does), or a
+        value that is not one of the argument's choices (as ros2 launch refuses it).
     """
     unknown = sorted(set(given) - set(graph.args))
     if unknown:
         raise ValueError(f'launch argument {unknown[0]!r} is not one of {LAUNCH_FILE}: '
                          f'{", ".join(graph.args)}')
+    for name, value in given.items():
+        choices = graph.args[name].choices
+        if choices and value not in choices:
+            raise ValueError(f'launch argument {name} = {value!r} is not one of '
+                             f'{", ".join(choices)}')
     return {name: given.get(name, arg.default) for name, arg in graph.args.items()}
 
 

@@ -92,3 +92,20 @@ def test_eval_compares_strings(expression, value):
 def test_what_the_reader_does_not_know_is_an_error(text):
     with pytest.raises(ValueError):
         launch.resolve(text, {}, share)
+
+
+@pytest.mark.parametrize('value, accepted', [
+    pytest.param('true', True, id='true'), pytest.param('false', True, id='false'),
+    pytest.param('True', False, id='capital'), pytest.param('1', False, id='one'),
+])
+def test_an_argument_with_choices_takes_only_those(tmp_path, value, accepted):
+    path = tmp_path / 'choices.launch.xml'
+    path.write_text('<launch><arg name="flag" default="true" description="a flag">'
+                    '<choice value="true"/><choice value="false"/></arg></launch>')
+    graph = launch.read(path)
+    assert graph.args['flag'].choices == ('true', 'false')
+    if accepted:
+        assert launch.argument_values(graph, {'flag': value})['flag'] == value
+    else:
+        with pytest.raises(ValueError, match=f"flag = '{value}' is not one of true, false"):
+            launch.argument_values(graph, {'flag': value})

@@ -39,10 +39,11 @@ PERIOD_NS = contract.NOMINAL_PERIOD_NS
 ACK_TICKS = 10
 ACK_PERIOD = 0.02  # [s]
 # Realtime (no acknowledgements): the streams are drained this often, not on every message. A
-# pass costs 0.3-0.4 ms of CPU on this machine (the full wait set, the trial's stall and
-# plausibility checks), so per message it would cost more than the tick; RECORDER_DEPTH holds
-# 10 s of each stream, and the stall checks work in tenths of seconds.
-BATCH_PERIOD = 0.01  # [s]
+# pass has a fixed cost (the full wait set of ~30 entities, a take from each emptied queue, the
+# trial's stall and plausibility checks) that a longer period spreads over more messages: at
+# 20 ms, 20 of each stream. RECORDER_DEPTH holds 10 s of each stream, and the stall checks work
+# in tenths of seconds (stall_timeout 0.5 s).
+BATCH_PERIOD = 0.02  # [s]
 # Stamps that advance this much more than their receipts, from one state to the next, are a
 # driver clock stepped forward (a driver that stalled, or ticks it skipped, advance stamps and
 # receipts alike).
@@ -122,29 +123,38 @@ class Recorder:
         return record_batch
 
     def add(self, topic: str, received: list) -> None:
-        """Keep the messages of one pass, ``received``: (CDR bytes, receive time [ns]) pairs,
-        oldest first; note what the stall checks need (once a pass)."""
-        stamps = [recording.cdr_header_stamp(data) for data, _ in received]
+        """Keep the messages of one pass of ``topic``; note what the stall checks need (once a
+        pass, not once a message).
+
+        Parameters
+        ----------
+        topic : str
+            One of ``RECORDED``.
+        received : list of (bytes, int)
+            The messages as serialized (CDR) and their receive times [ns, the recorder's
+            clock], oldest first.
+        """
+        datas, receipts = zip(*received, strict=True)
+        stamps = recording.cdr_header_stamps(datas)
         if topic == STATE:
-            self._note_states(stamps, received)
+            self._note_states(stamps, receipts, datas[-1])
         elif topic == COMMAND:
             self.latest_answered_ns = max(self.latest_answered_ns, *stamps)
         if self.record is not None:
-            for (data, receive_ns), stamp_ns in zip(received, stamps, strict=True):
-                self.record.add(topic, receive_ns, stamp_ns, data)
+            self.record.extend(topic, receipts, stamps, datas)
         if self._ack_publisher is not None:
             self._acknowledge(topic, stamps)
 
-    def _note_states(self, stamps: list, received: list) -> None:
-        """The stall checks' view of the states of one pass (their stamps [ns]; (bytes, receive
-        time [ns]) pairs): when one came, when a new one came, a driver clock that stepped
-        (``stamp_step``: (stamp before it [ns], the step [ns]: back, negative, beyond one period;
-        forward, how far the stamps ran ahead of their receipts))."""
+    def _note_states(self, stamps: list, receipts, newest: bytes) -> None:
+        """The stall checks' view of the states of one pass (their stamps and receive times
+        [ns]; the newest one's bytes): when one came, when a new one came, a driver clock that
+        stepped (``stamp_step``: (stamp before it [ns], the step [ns]: back, negative, beyond one
+        period; forward, how far the stamps ran ahead of their receipts))."""
         now = time.monotonic()
         self.last_state_wall = now
         previous = self.latest_state[0] if self.latest_state else None
         received_before = self._latest_receive_ns
-        for stamp_ns, (_, receive_ns) in zip(stamps, received, strict=True):
+        for stamp_ns, receive_ns in zip(stamps, receipts, strict=True):
             if previous is None or stamp_ns != previous:
                 self.last_new_state_wall = now
             if previous is not None and self.stamp_step is None:
@@ -155,7 +165,7 @@ class Recorder:
                 elif ahead > CLOCK_JUMP_NS:
                     self.stamp_step = (previous, ahead)
             previous, received_before = stamp_ns, receive_ns
-        self.latest_state, self._latest_receive_ns = (stamps[-1], received[-1][0]), received[-1][1]
+        self.latest_state, self._latest_receive_ns = (stamps[-1], newest), receipts[-1]
 
     def _acknowledge(self, topic: str, stamps: list) -> None:
         """Lockstep: publish the newest stamp [ns] up to which every stream is held (outside

@@ -63,6 +63,21 @@ class TrialRecord:
     def add(self, topic: str, receive_ns: int, stamp_ns: int | None, data: bytes) -> None:
         self.messages.setdefault(topic, []).append((receive_ns, stamp_ns, data))
 
+    def extend(self, topic: str, receipts, stamps, datas) -> None:
+        """``add`` for a pass of messages at once, oldest first.
+
+        Parameters
+        ----------
+        topic : str
+        receipts : sequence of int
+            Their receive times [ns, recorder clock].
+        stamps : sequence of int or None
+            Their stamps [ns, driver clock].
+        datas : sequence of bytes
+            Their CDR bytes.
+        """
+        self.messages.setdefault(topic, []).extend(zip(receipts, stamps, datas, strict=True))
+
     def in_window(self, topic: str) -> list:
         """The messages of ``topic`` whose stamp lies in the trial window (``in_trial``, the
         project's one window rule; all if unstamped), first receipt of each stamp only (a state

@@ -1,6 +1,7 @@
 """The recorder's view of the driver's clock: a step back or forward ends the trial, a driver
 that stalls or drops samples does not (its stamps and their receipts advance alike)."""
 
+import time
 from types import SimpleNamespace
 
 import pytest
@@ -17,7 +18,7 @@ def _states(pairs):
     recorder = SimpleNamespace(latest_state=None, _latest_receive_ns=None, stamp_step=None,
                                last_state_wall=None, last_new_state_wall=None)
     for stamp, receive in pairs:
-        Recorder._note_states(recorder, [stamp], [(b'', receive)])
+        Recorder._note_states(recorder, [stamp], [receive], b'')
     return recorder.stamp_step
 
 
@@ -64,3 +65,21 @@ def test_a_pause_before_the_window_is_no_clock_step(start, first):
     assert recorder.stamp_step is None
     recorder.add(STATE, [(_state(first + 10_005 * MS), 1_006 * MS)])
     assert recorder.stamp_step == (first + 4 * PERIOD_NS, 10_000 * MS)  # a real step still is
+
+
+def test_a_pass_is_recorded_as_received_with_its_receive_times():
+    """Every message of a pass is kept, in order, with its stamp and its bytes; a receive
+    time the middleware did not give (0) is the pass's own."""
+    recorder = _recorder()
+    recorder.open(0, 1.0)
+    record_batch = recorder._callback_for(STATE)
+    datas = [_state(k * PERIOD_NS) for k in range(3)]
+    before = time.time_ns()
+    record_batch([(datas[0], {'received_timestamp': 11}), (datas[1], {'received_timestamp': 0}),
+                  (datas[2], {'received_timestamp': 13})])
+    kept = recorder.record.messages[STATE]
+    assert [(stamp, data) for _, stamp, data in kept] == [(k * PERIOD_NS, datas[k])
+                                                          for k in range(3)]
+    assert kept[0][0] == 11 and kept[2][0] == 13
+    assert before <= kept[1][0] <= time.time_ns()
+    assert recorder.latest_state == (2 * PERIOD_NS, datas[2])

@@ -25,7 +25,13 @@ from pneu_recording.reader import (
     trial_files,
 )
 from pneu_recording.schema import message_definition, type_hash
-from pneu_recording.window import TopicSpan, cdr_header_stamp, in_trial, trial_messages
+from pneu_recording.window import (
+    TopicSpan,
+    cdr_header_stamp,
+    cdr_header_stamps,
+    in_trial,
+    trial_messages,
+)
 from pneu_recording.writer import (
     BAG_METADATA_VERSION,
     CHUNK_SIZE,
@@ -40,7 +46,8 @@ __all__ = [
     'BAG_METADATA_VERSION', 'CHUNK_SIZE', 'INFINITE_NS', 'LIBRARY', 'MCAP_MAGIC', 'PARTIAL_SUFFIX',
     'QOS_DURATIONS', 'QOS_KEYS', 'QOS_POLICIES', 'ROS_DISTRO', 'SETPOINT_OFFERED_QOS',
     'STREAM_OFFERED_QOS', 'Channel', 'McapRecorder', 'RecordingError', 'TopicSpan',
-    'cdr_header_stamp', 'check_complete', 'in_trial', 'message_definition', 'qos_mapping',
+    'cdr_header_stamp', 'cdr_header_stamps', 'check_complete', 'in_trial', 'message_definition',
+    'qos_mapping',
     'read_trial',
     'read_trials', 'trial_files', 'trial_messages', 'type_hash',
 ]

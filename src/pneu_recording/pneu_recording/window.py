@@ -6,6 +6,7 @@ recorder received, and the experiment's ``TrialRecord`` to what it holds.
 
 from __future__ import annotations
 
+import operator
 import struct
 from collections.abc import Iterable
 from typing import NamedTuple
@@ -48,6 +49,40 @@ def cdr_header_stamp(data: bytes) -> int:
     endian = '<' if data[1] == 1 else '>'
     sec, nanosec = struct.unpack_from(f'{endian}iI', data, 4)
     return sec * 1_000_000_000 + nanosec
+
+
+# The header stamp of a little-endian CDR message (after its 4-byte encapsulation header), read
+# for a whole batch at once; any other message is read by cdr_header_stamp.
+_LITTLE_STAMP = struct.Struct('<4xiI')
+_ENDIANNESS = operator.itemgetter(1)  # the encapsulation byte that is 1 for little endian
+
+
+def cdr_header_stamps(datas) -> list:
+    """``cdr_header_stamp`` of each of a batch of serialized messages (a recorder's pass),
+    little-endian ones unpacked in one go.
+
+    Parameters
+    ----------
+    datas : sequence of bytes
+        The serialized (CDR) messages, each starting with a std_msgs/Header.
+
+    Returns
+    -------
+    list of int
+        Their stamps [ns], in the same order.
+
+    Raises
+    ------
+    ValueError
+        As ``cdr_header_stamp``, for a message too short to start with a header.
+    """
+    try:
+        if set(map(_ENDIANNESS, datas)) == {1}:
+            return [sec * 1_000_000_000 + nanosec
+                    for sec, nanosec in map(_LITTLE_STAMP.unpack_from, datas)]
+    except (IndexError, struct.error):  # too short for a header: its error names the length
+        pass
+    return [cdr_header_stamp(data) for data in datas]
 
 
 def in_trial(stamp_ns: int, start_ns: int, end_ns: int) -> bool:

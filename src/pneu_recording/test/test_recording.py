@@ -1,6 +1,8 @@
 """MCAP recording and replay: the trial round trip, recordings made before the rosbag2 layout,
 the same-range helper, the QoS mapping, and clear errors for bad recordings."""
 
+import struct
+
 import numpy as np
 import pytest
 from mcap.writer import CompressionType, Writer
@@ -9,7 +11,7 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
 
 import pneu_recording as recording
-from pneu_contract import messages
+from pneu_contract import cdr, messages
 
 TICK_NS = 1_000_000
 START_NS = 5 * TICK_NS
@@ -346,3 +348,36 @@ def test_one_bad_file_does_not_fail_a_folder(tmp_path):
     reasons = [reason for _, reason in problems]
     assert reasons[0] == 'partial: the piston states end at 0.004 s of the 0.01 s trial'
     assert reasons[1].startswith('is truncated') and reasons[2].startswith('is a .partial file')
+
+
+MS = 1_000_000  # [ns]
+
+
+def _little_endian(stamp_ns):
+    """A serialized JointState (little endian, as rclpy writes it) stamped ``stamp_ns``."""
+    return cdr.STATE.pack(stamp_ns, 0.0, 0.0, 0.0)
+
+
+def _big_endian(stamp_ns):
+    """A big-endian CDR header (encapsulation 0x0000) stamped ``stamp_ns``, then a payload."""
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    return bytes([0, 0, 0, 0]) + struct.pack('>iI', sec, nanosec) + b'\x00' * 8
+
+
+@pytest.mark.parametrize('datas', [
+    pytest.param([_little_endian(k * MS + 7) for k in range(20)], id='little endian'),
+    pytest.param([_big_endian(5 * MS), _big_endian(6 * MS)], id='big endian'),
+    pytest.param([_little_endian(3 * MS), _big_endian(4 * MS), _little_endian(-2 * MS)],
+                 id='mixed, negative'),
+    pytest.param([_little_endian(0)], id='one'),
+])
+def test_a_pass_of_stamps_is_read_as_each_message_alone(datas):
+    assert recording.cdr_header_stamps(datas) == [recording.cdr_header_stamp(data)
+                                                  for data in datas]
+
+
+@pytest.mark.parametrize('datas', [pytest.param([_little_endian(0), b''], id='empty'),
+                                   pytest.param([b'\x00\x01' + b'\x00' * 8], id='10 bytes')])
+def test_a_message_too_short_for_a_header_is_an_error_naming_its_length(datas):
+    with pytest.raises(ValueError, match='bytes is too short'):
+        recording.cdr_header_stamps(datas)

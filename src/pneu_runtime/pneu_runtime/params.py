@@ -203,14 +203,13 @@ def parameter_value(text: str):
         return text
 
 
-def ros_arguments(argv: Sequence[str]) -> tuple[dict, list[Path], str | None, str | None]:
-    """The ``-p NAME:=VALUE`` overrides, ``--params-file`` paths, ``-r __node:=NAME`` and
-    ``-r __ns:=NAMESPACE`` of a command line (the parts after ``--ros-args``); values are typed
-    as rcl types them. An override ``-p NODE:NAME:=VALUE`` keeps its ``NODE:`` prefix."""
-    overrides, files, node_name, namespace = {}, [], None, None
-    inside = False
+def ros_items(argv: Sequence[str]) -> list[tuple]:
+    """The settings of a command line (the parts after ``--ros-args``), in their order:
+    ``('-p', node, name, value)`` (``node`` None for a plain ``-p NAME:=VALUE``, else the
+    ``NODE:`` of ``-p NODE:NAME:=VALUE``; the value typed as rcl types it), ``('--params-file',
+    path)`` and ``('-r', node, '__node' or '__ns', value)`` (other remaps are left out)."""
+    found, inside, index = [], False, 0
     items = list(argv)
-    index = 0
     while index < len(items):
         item = items[index]
         if item == '--ros-args':
@@ -222,19 +221,19 @@ def ros_arguments(argv: Sequence[str]) -> tuple[dict, list[Path], str | None, st
             name, separator, text = items[index].partition(':=')
             if not separator:
                 raise StartupError(f'-p {items[index]!r}: expected NAME:=VALUE')
-            overrides[name] = parameter_value(text)
+            node, _, name = name.rpartition(':')
+            found.append(('-p', node or None, name, parameter_value(text)))
         elif inside and item == '--params-file' and index + 1 < len(items):
             index += 1
-            files.append(Path(items[index]))
+            found.append(('--params-file', Path(items[index])))
         elif inside and item in ('-r', '--remap') and index + 1 < len(items):
             index += 1
             source, _, target = items[index].partition(':=')
-            if source.rpartition(':')[2] == '__node':
-                node_name = target
-            elif source.rpartition(':')[2] == '__ns':
-                namespace = target
+            node, _, what = source.rpartition(':')
+            if what in ('__node', '__ns'):
+                found.append(('-r', node or None, what, target))
         index += 1
-    return overrides, files, node_name, namespace
+    return found
 
 
 def section_matches(section: str, node_name: str, namespace: str = '/') -> bool:
@@ -250,10 +249,10 @@ def section_matches(section: str, node_name: str, namespace: str = '/') -> bool:
     return re.fullmatch(pattern, fully_qualified) is not None
 
 
-def params_file_values(path: Path, node_name: str, namespace: str = '/') -> dict:
-    """The parameters a ROS 2 params file sets for the node ``namespace/node_name`` (the
-    sections that match it, wildcards as rcl reads them); StartupError naming the file if it
-    cannot be used."""
+def params_file_sections(path: Path) -> list[tuple[str, dict]]:
+    """The sections of a ROS 2 params file, in its order: (section name, {parameter: value}),
+    nested namespaces flattened as rcl names them; StartupError naming the file if it cannot
+    be used."""
     if not path.is_file():
         raise StartupError(f'--params-file {path}: no such file')
     try:
@@ -263,16 +262,13 @@ def params_file_values(path: Path, node_name: str, namespace: str = '/') -> dict
                            f'({_one_line(error)})') from None
     if not isinstance(document, dict):
         raise StartupError(f'--params-file {path}: expected node sections with ros__parameters')
-    values = {}
+    sections = []
     for section, content in document.items():
-        name = str(section)
-        if not section_matches(name, node_name, namespace):
-            continue
         if not isinstance(content, dict) or not isinstance(content.get('ros__parameters'), dict):
-            raise StartupError(f'--params-file {path}: section {name!r} has no ros__parameters '
-                               'mapping')
-        values.update(_flatten(content['ros__parameters']))
-    return values
+            raise StartupError(f'--params-file {path}: section {str(section)!r} has no '
+                               'ros__parameters mapping')
+        sections.append((str(section), _flatten(content['ros__parameters'])))
+    return sections
 
 
 def _flatten(mapping: dict, prefix: str = '') -> dict:
@@ -295,43 +291,58 @@ def check_startup(params: Sequence[Param], node_name: str, argv: Sequence[str]) 
 
 def check_startup_nodes(nodes: Mapping[str, Sequence[Param]], argv: Sequence[str]) -> None:
     """``check_startup`` for a process of several nodes (``nodes``: {node name: its
-    parameters}). A setting addresses nodes (a plain ``-p``: all of them; a ``-p NODE:`` one: that
-    one; a params file section: those it matches) and gives those it is not overridden in
-    (rcl's order) their value: it must be a parameter of at least one of them, and each that has
-    it checks the value. A ``-r __node:=`` remap would give every node of the process one name:
-    refused when there are several."""
+    parameters}), with rcl's model of the settings: one list of sections (a params file's, in
+    its order; ``/**`` for a plain ``-p``, ``NODE`` for ``-p NODE:NAME:=VALUE``), in the order
+    the command line first names them, a name given again replacing its value in place; each
+    node applies the sections that match it in that order. A setting must be a parameter of
+    at least one node it gives its value to, and each of those that has it checks the value.
+    ``-r __node:=`` renames every node of the process (refused when there are several),
+    ``-r NODE:__node:=`` that one; ``__ns`` likewise."""
+    items = ros_items(argv)
+    names, namespaces = _renamed(nodes, items)
+    sections = _sections(items)
+    reached = {}  # (where, name, repr(value)) -> (value, the nodes it gives that value)
+    for node in nodes:
+        final = {}
+        for section, values in sections.items():
+            if section_matches(section, names[node], namespaces[node]):
+                final.update(values)
+        for name, (value, where) in final.items():
+            reached.setdefault((where, name, repr(value)), (value, []))[1].append(node)
     tables = {name: {p.name: p for p in (*BUILTIN_PARAMS, *params)}
               for name, params in nodes.items()}
-    overrides, files, remapped, namespace = ros_arguments(argv)
-    if remapped and len(tables) > 1:
-        raise StartupError(f'-r __node:={remapped}: would rename all of this process\'s nodes '
-                           f'({", ".join(tables)}) to one name')
-    if remapped:
-        tables = {remapped: next(iter(tables.values()))}
-    # Each node's value of a name is the one rcl gives it: the params files in order, then the
-    # -p overrides in order, a later one winning (a plain -p and a NODE:-prefixed one alike).
-    settings = []  # (where, name, value, the nodes it is addressed to)
-    for path in files:
-        in_file = {}  # (name, repr(value)) -> (value, the nodes the file gives it)
-        for node_name in tables:
-            for name, value in params_file_values(path, node_name, namespace or '/').items():
-                in_file.setdefault((name, repr(value)), (value, []))[1].append(node_name)
-        settings += [(f'{path}: ', name, value, nodes)
-                     for (name, _), (value, nodes) in in_file.items()]
-    for name, value in overrides.items():
-        target, _, name = name.rpartition(':')
-        settings.append(('-p ', name, value, [node for node in tables
-                                               if not target or target == node]))
-    final = {}  # (node, name) -> index of the setting that gives the node its value
-    for index, (_, name, _, nodes) in enumerate(settings):
-        final.update(((node, name), index) for node in nodes)
-    reaches = {}  # index -> the nodes whose value it is
-    for (node, _), index in final.items():
-        reaches.setdefault(index, []).append(node)
-    for index, reached in reaches.items():
-        where, name, value, _ = settings[index]
+    for (where, name, _), (value, given) in reached.items():
         if not name.startswith(BUILTIN_PREFIXES):
-            _check_setting(where, name, value, {node: tables[node] for node in reached})
+            _check_setting(where, name, value, {names[node]: tables[node] for node in given})
+
+
+def _renamed(nodes, items) -> tuple[dict, dict]:
+    """({node: its name}, {node: its namespace}) after the ``-r`` items of ``ros_items``."""
+    names, namespaces = {name: name for name in nodes}, dict.fromkeys(nodes, '/')
+    for item in (item for item in items if item[0] == '-r'):
+        _, target, what, value = item
+        if target is None and what == '__node' and len(nodes) > 1:
+            raise StartupError(f'-r __node:={value}: would rename all of this process\'s '
+                               f'nodes ({", ".join(nodes)}) to one name')
+        for node in nodes:
+            if target in (None, node):
+                (names if what == '__node' else namespaces)[node] = value
+    return names, namespaces
+
+
+def _sections(items) -> dict:
+    """rcl's sections of the ``ros_items``: {section: {name: (value, where)}}, in the order
+    the command line first names each (a name given again replaces its value in place)."""
+    sections = {}
+    for item in items:
+        if item[0] == '--params-file':
+            for section, values in params_file_sections(item[1]):
+                sections.setdefault(section, {}).update(
+                    (name, (value, f'{item[1]}: ')) for name, value in values.items())
+        elif item[0] == '-p':
+            _, target, name, value = item
+            sections.setdefault(target or '/**', {})[name] = (value, '-p ')
+    return sections
 
 
 def _check_setting(where: str, name: str, value, tables: dict) -> None:

@@ -4,6 +4,7 @@ In-process nodes on a ROS domain of the test's own (200-232, as the other packag
 """
 
 import random
+import struct
 import threading
 import time
 import types
@@ -289,3 +290,38 @@ def test_the_other_nodes_stream_is_taken_by_the_loop(composed, form):
     if form == 'batch':
         assert not rig.other_received
     loop.close()
+
+
+def test_take_local_answers_a_state_within_the_process_in_one_call(rig):
+    """Composed nodes (pneu_bringup.emulated_rig): the peer's answer, published inside its
+    callback, is delivered within the process in the publishing call, so one take_local after
+    the publish takes the state, runs the answer, and takes the answer, with no wait."""
+    node, peer = rig.node, rig.peer
+    answers = []
+    answer_publisher = peer.create_publisher(JointState, 'loop_answer', WRITER_QOS)
+    state_publisher = node.create_publisher(JointState, 'loop_state', WRITER_QOS)
+    states = peer.create_subscription(JointState, 'loop_state',
+                                      lambda data: answer_publisher.publish(data), READER_QOS,
+                                      raw=True)
+    answered = node.create_subscription(JointState, 'loop_answer', answers.append, READER_QOS,
+                                        raw=True)
+    rig.executor.remove_node(peer)  # the loop serves it now
+    loop = StreamLoop(node, [states, answered], others=[peer])
+    alone = StreamLoop(node, [answered])  # a loop of one node: its peers are processes apart
+    try:
+        deadline = time.monotonic() + DISCOVERY
+        while time.monotonic() < deadline and not (state_publisher.get_subscription_count()
+                                                   and answer_publisher.get_subscription_count()):
+            time.sleep(0.01)
+        assert alone.take_local() is False
+        for stamp in (1, 2, 3):
+            state_publisher.publish(_state(stamp))
+            assert loop.take_local() is True
+            # this one, at once (its stamp: sec, nanosec after the 4-byte CDR header)
+            assert [struct.unpack_from('<iI', data, 4)[1] for data in answers] == \
+                list(range(1, stamp + 1))
+        assert loop.take_local() is False  # nothing left
+    finally:
+        alone.close()
+        loop.close()
+        rig.executor.add_node(peer)

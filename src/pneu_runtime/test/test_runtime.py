@@ -186,13 +186,14 @@ RIG = {'plant': [*PARAMS, Param('stroke', 0.2, 'Stroke', 0.001, 5.0, unit='m')],
 
 def _check_rig(tmp_path, args, text=None):
     """check_startup_nodes of RIG for ``--ros-args *args`` (and a params file holding ``text``,
-    if given)."""
+    if given: where ``args`` says ``FILE``, else after them)."""
     path = tmp_path / 'rig.yaml'
-    files = []
     if text is not None:
         path.write_text(text)
-        files = ['--params-file', str(path)]
-    check_startup_nodes(RIG, ['--ros-args', *args, *files])
+        args = list(args) if 'FILE' in args else [*args, 'FILE']
+    argv = [part for arg in args
+            for part in (['--params-file', str(path)] if arg == 'FILE' else [arg])]
+    check_startup_nodes(RIG, ['--ros-args', *argv])
 
 
 @pytest.mark.parametrize('args, text', [
@@ -213,6 +214,16 @@ def _check_rig(tmp_path, args, text=None):
     # node the later wins), the plant 2.0: both in range.
     pytest.param(['-p', 'stroke:=2.0', '-p', 'controller:stroke:=0.5'], None,
                  id='plain-p-overridden-later-for-one-node'),
+    # rcl's sections in the order first named, each node applying those that match it in that
+    # order (measured with rclpy 7.1.5's overrides): the controller gets the file's 0.1 in both.
+    pytest.param(['-p', 'controller:stroke:=3.0', 'FILE'],
+                 '/**:\n  ros__parameters:\n    stroke: 0.1\n',
+                 id='prefixed-p-then-file-all-nodes'),
+    pytest.param(['-p', 'controller:stroke:=3.0', 'FILE'],
+                 'controller:\n  ros__parameters:\n    stroke: 0.1\n',
+                 id='prefixed-p-then-file-same-section'),
+    pytest.param(['-r', 'plant:__node:=rig_plant', '-p', 'rig_plant:bore:=0.05'], None,
+                 id='remap-of-one-node'),
 ])
 def test_settings_of_a_process_of_several_nodes_pass(tmp_path, args, text):
     """A setting passes when one node it reaches has it with an allowed value."""
@@ -242,6 +253,14 @@ def test_settings_of_a_process_of_several_nodes_pass(tmp_path, args, text):
     pytest.param(['-p', 'stroke:=2.0'], None,
                  '-p stroke = 2.0 m is outside the allowed range [0.001, 1] m',
                  id='plain-p-out-of-one-owners-range'),
+    # The file's /** section first, so the later plain -p replaces its value in place; the
+    # controller's own section comes after it: the controller gets 3.0 (rclpy 7.1.5).
+    pytest.param(['FILE', '-p', 'controller:stroke:=3.0', '-p', 'stroke:=0.3'],
+                 '/**:\n  ros__parameters:\n    stroke: 0.1\n',
+                 '-p stroke = 3.0 m is outside the allowed range [0.001, 1] m',
+                 id='file-then-prefixed-p-then-plain-p'),
+    pytest.param(['-r', 'plant:__node:=rig_plant', '-p', 'rig_plant:bore:=1.0'], None,
+                 '-p bore = 1.0 m is outside the allowed range', id='remap-of-one-node'),
     pytest.param(['-r', '__node:=x'], None,
                  "-r __node:=x: would rename all of this process's nodes (plant, controller)",
                  id='node-remap'),
