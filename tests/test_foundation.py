@@ -41,6 +41,7 @@ def test_every_issue_executable_is_declared():
         ('pneu_experiment', 'experiment'), ('pneu_analysis', 'analyze'),
         ('pneu_offline', 'batch'), ('pneu_offline', 'calibrate'), ('pneu_offline', 'sweep'),
         ('pneu_contract', 'check_driver'), ('pneu_contract', 'driver_double'),
+        ('pneu_bringup', 'emulated_rig'),  # plant and controller composed in one process
         # the old names, thin aliases for one release
         ('pneu_experiment', 'analyze'), ('pneu_experiment', 'batch'),
         ('pneu_experiment', 'calibrate'), ('pneu_experiment', 'check_driver')}
