@@ -141,11 +141,21 @@ def test_stream_messages_reach_their_callback(rig, form):
     batches = []
     loop.add_stream(rig.subscription, batches.append if form == 'batch' else None)
     _discovered(rig, loop)
+    _every_message_once(loop, rig.publisher, rig.received, batches, form)
+    if form == 'batch':
+        assert len(batches) < 20  # batches, not a message each
+    loop.close()
+
+
+def _every_message_once(loop, publisher, received, batches, form):
+    """Publish 20 states; spinning ``loop``, each reaches the stream's callback (``received``)
+    or its batch callback (``batches``) once, in order, with its receive timestamp [ns]; in
+    batch form never the per-message callback."""
     sent = [_state(stamp) for stamp in range(1, 21)]
     for data in sent:
-        rig.publisher.publish(data)
+        publisher.publish(data)
     deadline = time.monotonic() + DISCOVERY
-    taken = rig.received if form == 'per message' else []
+    taken = received if form == 'per message' else []
     while len(taken) < len(sent) and time.monotonic() < deadline:
         loop.spin_once(0.01)
         if form == 'batch':
@@ -153,8 +163,7 @@ def test_stream_messages_reach_their_callback(rig, form):
     assert [data for data, _ in taken] == sent
     assert all(info['received_timestamp'] > 0 for _, info in taken)
     if form == 'batch':
-        assert not rig.received and len(batches) < len(sent)
-    loop.close()
+        assert not received
 
 
 def test_a_silent_stream_holds_a_pass_no_longer_than_the_poll_interval(rig):
@@ -276,19 +285,7 @@ def test_the_other_nodes_stream_is_taken_by_the_loop(composed, form):
     batches = []
     loop.add_stream(rig.other_subscription, batches.append if form == 'batch' else None)
     _other_discovered(rig, loop)
-    sent = [_state(stamp) for stamp in range(1, 21)]
-    for data in sent:
-        rig.other_publisher.publish(data)
-    deadline = time.monotonic() + DISCOVERY
-    taken = rig.other_received if form == 'per message' else []
-    while len(taken) < len(sent) and time.monotonic() < deadline:
-        loop.spin_once(0.01)
-        if form == 'batch':
-            taken = [item for batch in batches for item in batch]
-    assert [data for data, _ in taken] == sent
-    assert all(info['received_timestamp'] > 0 for _, info in taken)
-    if form == 'batch':
-        assert not rig.other_received
+    _every_message_once(loop, rig.other_publisher, rig.other_received, batches, form)
     loop.close()
 
 
