@@ -60,11 +60,8 @@ class TrialRecord:
     end_ns: int
     messages: dict = field(default_factory=dict)  # topic -> list of (receive_ns, stamp_ns, data)
 
-    def add(self, topic: str, receive_ns: int, stamp_ns: int | None, data: bytes) -> None:
-        self.messages.setdefault(topic, []).append((receive_ns, stamp_ns, data))
-
     def extend(self, topic: str, receipts, stamps, datas) -> None:
-        """``add`` for a pass of messages at once, oldest first.
+        """Keep messages of ``topic`` (a recorder's pass), oldest first.
 
         Parameters
         ----------

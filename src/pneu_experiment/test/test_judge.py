@@ -23,15 +23,19 @@ RULES = Rules(grid=True, answered_grid=False, loop_checked=False, limits=LoopLim
 def record(position_scale=1.0, pressure_offset=0.0, rest=ATMOSPHERE, ticks=2000):
     """A 0 -> 0.1 m step in the contract's units, then scaled and offset as a driver might."""
     trial = TrialRecord(START, START + ticks * MS)
+    messages = {}  # topic -> its (stamp, values) per tick
     for k in range(ticks):
         t, stamp = k * 1e-3, START + k * MS
         x = 0.1 * (1.0 - math.exp(-t / 0.1))
         v = math.exp(-t / 0.1)
-        trial.add('piston/joint_states', stamp, stamp,
-                  (stamp, position_scale * x, position_scale * v, 10.0))
+        messages.setdefault('piston/joint_states', []).append(
+            (stamp, position_scale * x, position_scale * v, 10.0))
         p1 = rest if k == 0 else ATMOSPHERE + SUPPLY * (1.0 - math.exp(-t / 0.05))
         for topic, pressure in (('chamber1/pressure', p1), ('chamber2/pressure', rest)):
-            trial.add(topic, stamp, stamp, (stamp, pressure - pressure_offset))
+            messages.setdefault(topic, []).append((stamp, pressure - pressure_offset))
+    for topic, values in messages.items():
+        stamps = [value[0] for value in values]
+        trial.extend(topic, stamps, stamps, values)
     return trial
 
 

@@ -23,23 +23,25 @@ START = 7 * MS
 
 def grid_record(ticks=100, drop=(), command_latency_ms=0.3, unanswered=()):
     record = TrialRecord(START, START + ticks * MS)
-    for k in range(ticks):
-        stamp = START + k * MS
-        if k in drop:
-            continue
-        record.add('state', stamp + 100_000, stamp, b'')
-        if k not in unanswered:
-            record.add('command', stamp + 100_000 + int(command_latency_ms * MS), stamp, b'')
+    states = [START + k * MS for k in range(ticks) if k not in drop]
+    answered = [stamp for stamp in states if (stamp - START) // MS not in unanswered]
+    _extend(record, 'state', [stamp + 100_000 for stamp in states], states)
+    _extend(record, 'command', [stamp + 100_000 + int(command_latency_ms * MS)
+                                for stamp in answered], answered)
     return record
+
+
+def _extend(record, topic, receipts, stamps, datas=None):
+    """``record.extend`` of messages with empty bytes unless ``datas`` are given."""
+    record.extend(topic, receipts, stamps, [b''] * len(stamps) if datas is None else datas)
 
 
 def test_the_window_keeps_the_first_receipt_of_each_stamp_only():
     record = TrialRecord(START, START + 3 * MS)
-    record.add('state', 1, START - MS, b'before')  # the previous trial's
-    record.add('state', 2, START, b'a')
-    record.add('state', 3, START, b're-published')
-    record.add('state', 4, START + 2 * MS, b'b')
-    record.add('state', 5, START + 3 * MS, b'after')  # the window is [start, end)
+    # the previous trial's; one, again; another; after (the window is [start, end))
+    _extend(record, 'state', [1, 2, 3, 4, 5],
+            [START - MS, START, START, START + 2 * MS, START + 3 * MS],
+            [b'before', b'a', b're-published', b'b', b'after'])
     assert [data for _, _, data in record.in_window('state')] == [b'a', b'b']
     np.testing.assert_array_equal(record.stamps('state'), [START, START + 2 * MS])
 
@@ -67,8 +69,8 @@ def test_a_jittered_stream_without_a_grid_is_complete():
     rng = np.random.default_rng(3)
     stamps = START + np.cumsum(rng.normal(1.0, 0.1, 2000)).astype(float) * MS
     record = TrialRecord(START, int(stamps[-1]) + MS)
-    for stamp in stamps.astype(np.int64):
-        record.add('state', int(stamp), int(stamp), b'')
+    stamps = [int(stamp) for stamp in stamps.astype(np.int64)]
+    _extend(record, 'state', stamps, stamps)
     assert rate_problems(record, ['state'], RecordRules()) == []
     assert missing_on_grid(record.stamps('state'), record.start_ns, record.end_ns, MS) > 100
 
@@ -83,8 +85,7 @@ def test_a_stream_off_its_rate_or_with_a_gap_is_incomplete(rate, gap, needles):
     if gap is not None:
         stamps = [s for s in stamps if not START + 100 * MS < s <= START + (100 + gap) * MS]
     record = TrialRecord(START, START + 1000 * MS)
-    for stamp in stamps:
-        record.add('state', stamp, stamp, b'')
+    _extend(record, 'state', stamps, stamps)
     problems = rate_problems(record, ['state'], RecordRules())
     for needle in needles:
         assert any(needle in p for p in problems), problems
