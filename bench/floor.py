@@ -50,7 +50,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_lockstep import UDP_ONLY, load, own_domain  # noqa: E402
+from bench_lockstep import COMPOSED, UDP_ONLY, load, own_domain  # noqa: E402
 from bench_realtime import TOTAL_CPU_TARGET  # noqa: E402
 from cpu import process_cpu, scheduling_policy  # noqa: E402
 from sensor_msgs.msg import FluidPressure, JointState  # noqa: E402
@@ -62,7 +62,7 @@ from pneu_plant.loop_quality import StatePublishers  # noqa: E402
 from pneu_plant.model import TICK  # noqa: E402
 from pneu_runtime.loop import StreamLoop  # noqa: E402
 
-PLANT, CONTROLLER, RECORDER, COMPOSED = 'plant', 'controller', 'recorder', 'plant+controller'
+PLANT, CONTROLLER, RECORDER = 'plant', 'controller', 'recorder'
 GRAPH = (PLANT, CONTROLLER, RECORDER)
 FORMS = {  # form -> (label, processes, environment, the plant wakes once a tick)
     'a': ('three processes, as the graph', GRAPH, {}, False),
