@@ -51,7 +51,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_lockstep import COMPOSED, UDP_ONLY, load, own_domain  # noqa: E402
-from bench_realtime import TOTAL_CPU_TARGET  # noqa: E402
+from bench_realtime import CONTROLLER_CPU_RATIO, TOTAL_CPU_TARGET  # noqa: E402
 from cpu import process_cpu, scheduling_policy  # noqa: E402
 from sensor_msgs.msg import FluidPressure, JointState  # noqa: E402
 
@@ -102,9 +102,10 @@ class _Plant:
         self.latencies = []  # [s] of the window's answered states
         self._waiting = {}  # stamp [ns] -> deadline [s] of the window's states not answered yet
 
-    def realtime_step(self, now: float) -> float:
+    def realtime_step(self, now: float, after_tick=lambda: None) -> float:
         """Publish the ticks due at wall time ``now`` [s] (as the plant: a stall of more than
-        ``MAX_CATCH_UP_TICKS`` is skipped); return the next deadline [s]."""
+        ``MAX_CATCH_UP_TICKS`` is skipped, ``after_tick`` is called after each publish); return
+        the next deadline [s]."""
         if self.wall_start is None:
             self.wall_start = now - self.tick_count * TICK
         due = int((now - self.wall_start) / TICK) - self.tick_count
@@ -120,6 +121,7 @@ class _Plant:
                 self._waiting[stamp_ns] = deadline
                 self.ticks += 1
             self.streams.publish(stamp_ns, 0.0, 0.0, 1e5, 1e5, 0.0)
+            after_tick()
         return self.wall_start + (self.tick_count + 1) * TICK
 
     def command_callback(self, data: bytes, info: dict) -> None:
@@ -461,6 +463,20 @@ def lines(figures: dict) -> list[str]:
                    else f'within the {target:.0f} us target')
         found.append(f'- The floor of the graph\'s topology (form a): {floor:.0f} us of CPU per '
                      f'tick with no work at all, {verdict}.')
+        controller = forms['a']['cpu'][CONTROLLER] / side
+        found.append(
+            f'- The controller in a process of its own (form a, a physical rig\'s topology): '
+            f'{controller:.2f} x the raw ping-pong\'s CPU per side with no work at all, '
+            + (f'above the {CONTROLLER_CPU_RATIO} x target: out of reach in a process of its '
+               'own on this machine, whatever it computes' if controller > CONTROLLER_CPU_RATIO
+               else f'within the {CONTROLLER_CPU_RATIO} x target') + '.')
+    if 'b' in forms:
+        floor, target = forms['b']['cpu']['total'], figures['target_us']
+        found.append(f'- The floor of the graph as the launch file starts the emulator (form b): '
+                     f'{floor:.0f} us of CPU per tick with no work at all, ' + (
+                         f'leaving {target - floor:.0f} us of the {target:.0f} us target for all '
+                         'the work of the three nodes.' if floor < target else
+                         f'above the {target:.0f} us target: out of reach in this run.'))
     return found + [*_lever(forms, 'b', 'Plant and controller composed in one process'),
                     *_lever(forms, 'c', 'UDP only'), *_lever(forms, 'd', 'Without the recorder'),
                     *_lever(forms, 'e', 'The plant waking once a tick')]

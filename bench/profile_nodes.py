@@ -26,13 +26,13 @@ where the node meets it:
 * controller: a tick is a state answered (a call of ``ControllerNode.state_callback``, which
   answers every state it reads, with a setpoint or, between trials, without one: the centred
   valve). ``FuzzyPD.step`` runs only with a setpoint, so it is ``work`` but not the count;
-* experiment: a tick is a state recorded (``Recorder.add`` of the state stream), inside its
-  trial windows only.
+* experiment: a tick is a state recorded (``Recorder.add`` of the state stream), inside
+  its trial windows only.
 
 Plant and controller are counted over the experiment's run after a warm-up. The experiment
 runs instrumented too: ``take`` as above, ``wait`` also the loop's sleeps between the
-recorder's batches, ``work`` the recording itself (``Recorder.add``), ``python`` the loop's
-polls and the trial's stall and plausibility checks.
+recorder's batches, ``work`` the recording itself (``Recorder.add``), ``python`` the
+loop's polls and the trial's stall and plausibility checks.
 ``main`` returns the lines bench/run_all.py puts on docs/benchmarks.md.
 """
 
@@ -151,10 +151,10 @@ def instrument_experiment(counters: WindowCounters) -> None:
         implementation.WaitSet(*args), counters, _windowed))
     add = _windowed(counters, 'work', recorder.Recorder.add)
 
-    def add_counted(self, topic, received):
+    def add_counted(self, topic, datas, receipts):
         if counters.inside and topic == recorder.STATE:
-            counters.ticks += len(received)
-        return add(self, topic, received)
+            counters.ticks += len(datas)
+        return add(self, topic, datas, receipts)
 
     recorder.Recorder.add = add_counted
     record_window = sequence.Sequencer.record_window

@@ -74,3 +74,37 @@ def test_a_failed_benchmark_is_one_line_on_the_page_and_the_others_still_render(
     assert "- floor failed: 'policies'" in page
     assert '- bench_driver_double failed: no double' in page
     assert '- not measured: no podman here' in page
+
+
+def _floor_row(cpu: dict) -> dict:
+    """One form's row of floor.measure (what floor.lines reads)."""
+    return {'cpu': {**cpu, 'total': sum(cpu.values())}, 'label': 'a form',
+            'total_range': (0.0, 1.0), 'recorded': 1.0, 'wakeups': {'total': 1.0},
+            'answered': 1.0, 'latency_p99_ms': 0.3, 'shm': True, 'policies': {}}
+
+
+@pytest.mark.parametrize('controller, composed, verdicts', [
+    pytest.param(200.0, 300.0, ['2.00 x the raw ping-pong\'s CPU per side with no work at all, '
+                                'above the 1.3 x target: out of reach',
+                                '300 us of CPU per tick with no work at all, leaving 150 us'],
+                 id='controller-out-of-reach-composed-within'),
+    pytest.param(120.0, 500.0, ['1.20 x the raw ping-pong\'s CPU per side with no work at all, '
+                                'within the 1.3 x target',
+                                '500 us of CPU per tick with no work at all, above the 450 us '
+                                'target'], id='controller-within-composed-above'),
+])
+def test_the_floor_names_the_targets_it_puts_out_of_reach(controller, composed, verdicts):
+    """bench/floor.py's lines say, for the controller in a process of its own (form a) and for
+    the composed graph (form b), whether the floor alone puts issue 21's target out of reach
+    (against the raw ping-pong side of the same run: 100 us here)."""
+    import floor
+
+    figures = {'pingpong_raw': (5000.0, 100.0), 'priority': 10, 'rounds': 2, 'seconds': 3.0,
+               'load_before': '1.00', 'load_after': '1.00', 'target_us': 450.0,
+               'forms': {'a': _floor_row({'plant': 300.0, 'controller': controller,
+                                          'recorder': 100.0}),
+                         'b': _floor_row({'plant+controller': composed - 100.0,
+                                          'recorder': 100.0})}}
+    page = '\n'.join(floor.lines(figures))
+    for verdict in verdicts:
+        assert verdict in page

@@ -62,9 +62,8 @@ class EmulatedRig:
         """One loop for both nodes. The controller's states come first: the plant's take right
         after its publish (``StreamLoop.take_local``) meets the state, the controller answers,
         and the same pass meets the answer."""
-        plant = self.plant
-        return StreamLoop(plant, [self.controller.state_subscription, plant.command_subscription,
-                                  plant.recorded_subscription], others=[self.controller])
+        streams = [self.controller.state_subscription, *plant_node.direct_streams(self.plant)]
+        return StreamLoop(self.plant, streams, others=[self.controller])
 
     def destroy_node(self) -> None:
         """Destroy both nodes (``NodeProgram.main`` calls this at the end)."""

@@ -1,7 +1,8 @@
 """``ros2 run pneu_bringup emulated_rig``: the plant and the controller composed in one process.
 Its start-up checks (a bad setting of either node, scheduling that differs between them) and its
 help, as a process; and (graph) the composed rig in lockstep, seen from another process: both
-nodes, both ``~/reset`` services answered, the plant's states answered.
+nodes, both ``~/reset`` services answered, the plant's states answered; in real time, in this
+process, a stall's caught-up ticks each answered before the next.
 
 Every process runs in a ROS domain of the test's own (200-232, as the other packages' graph
 tests) over UDPv4 alone, as tests/conftest.py sets up the node-graph tests (shared memory left
@@ -20,6 +21,7 @@ from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from pneu_bringup.emulated_rig import EmulatedRig
 from pneu_contract import contract, messages
 from pneu_fuzzy_controller import controller_node
 from pneu_plant import plant_node
@@ -172,3 +174,37 @@ def test_the_composed_rig_runs_in_lockstep(own_domain):
             output, _ = process.communicate()
     assert process.returncode == 0, output
     assert 'lockstep: ' in output and 'ticks' in output, output
+
+
+STALL_TICKS = 5  # ticks due at once after the stall the test makes
+
+
+@pytest.mark.graph
+def test_each_tick_of_a_catch_up_runs_on_the_answer_to_the_one_before(own_domain):
+    """Real time, composed: after a stall of STALL_TICKS ticks the plant runs them back to
+    back, and the controller answers each state within the process before the next tick is
+    computed, so every caught-up state counts as answered in time, as in a tick without a
+    stall (the answers drive the ticks as they would in lockstep)."""
+    rclpy.init(args=['--ros-args', '-p', 'clock_mode:=realtime'], domain_id=own_domain)
+    rig = loop = None
+    try:
+        rig = EmulatedRig()  # the nodes of the default context, as ros2 run starts them
+        plant, loop = rig.plant, rig.make_loop()
+        rig.controller.setpoint_callback(Float64(data=SETPOINT))
+        deadline = time.monotonic() + GRAPH_TIMEOUT
+        while plant.quality.in_time == 0 and time.monotonic() < deadline:  # discovery
+            plant_node.spin_once(plant, loop, time.monotonic())
+        assert plant.quality.in_time > 0, 'the composed controller answered no state'
+        ticks, in_time = plant.tick_count, plant.quality.in_time
+        plant.wall_start -= STALL_TICKS * plant_node.TICK  # the process stalled that long
+        plant_node.spin_once(plant, loop, time.monotonic())
+        caught_up = plant.tick_count - ticks
+        assert caught_up >= STALL_TICKS
+        assert plant.quality.in_time - in_time == caught_up
+        assert plant.last_answered_ns == plant.tick_count * plant_node.TICK_NS
+    finally:
+        if loop is not None:
+            loop.close()
+        if rig is not None:
+            rig.destroy_node()
+        rclpy.shutdown()

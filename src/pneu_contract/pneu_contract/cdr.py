@@ -3,9 +3,10 @@
 A ``Layout`` is the CDR of one message shape (the frame, the joint names and the sequence
 lengths fixed; the stamp and some float64 fields variable). It is built once from a template:
 ``serialize_message`` of a message of that shape with sentinel values, whose offsets are then
-found in the bytes. Publishing patches the stamp and the values into a copy of those bytes
-(``struct.pack_into``); reading checks that a message has the template's layout (its length and
-every byte that is not a stamp, a value or alignment padding) and unpacks at the fixed offsets.
+found in the bytes. Publishing packs the stamp and the values between the template's bytes with
+one precompiled ``struct.Struct``; reading checks that a message has the template's layout (its
+length and every byte that is not a stamp, a value or alignment padding) and unpacks the fixed
+offsets with one Struct.
 A message of another layout (another joint, more joints, a name of another length, no effort, a
 big-endian sender) is not the template's and goes to the slow path: ``deserialize_message`` and
 the functions of ``pneu_contract.messages``. It is never misread.
@@ -23,6 +24,7 @@ of one with message objects.
 
 from __future__ import annotations
 
+import operator
 import struct
 from collections.abc import Callable
 
@@ -116,16 +118,52 @@ class Layout:
                                for i, value in enumerate(_SENTINELS[:count]))
         variable = sorted([_OPTIONS, (self.stamp_at, self.stamp_at + _STAMP.size), *padding,
                            *((at, at + 8) for at in self.values_at)])
-        self.fixed = []  # (start, end, bytes): what a message of this layout has there
+        fixed = []  # (start, end): where a message of this layout has the template's bytes
         start = 0
         for begin, end in variable:
             if begin > start:
-                self.fixed.append((start, begin, bytes(template[start:begin])))
+                fixed.append((start, begin))
             start = max(start, end)
         if start < size:
-            self.fixed.append((start, size, bytes(template[start:])))
+            fixed.append((start, size))
         self.size = size
-        self._buffer = template
+        self._compile(bytes(template), fixed)
+
+    def _compile(self, template: bytes, fixed: list[tuple[int, int]]) -> None:
+        """One Struct each for pack and read: at 1 kHz a per-field loop of pack_into and
+        slice compares costs several times one precompiled call (issue 21)."""
+        # (offset, code, placeholder arguments): the stamp, then the values
+        fields = [(self.stamp_at, 'iI', [0, 0]), *((at, 'd', [0.0]) for at in self.values_at)]
+        if [at for at, _, _ in fields] != sorted(at for at, _, _ in fields):
+            raise ValueError(f'{self.message_type.__name__}: the stamp and the values are not '
+                             f'in this order in the CDR')
+        # pack: the whole message, the template's bytes before each field as an 's' span (an
+        # 'x' pad would write zeros there). A value always has such a span before it (its
+        # sequence's length at least), so the arguments are: head, seconds, nanoseconds,
+        # span, value, span, value, ..., tail.
+        packing, arguments, position = '<', [], 0
+        for at, code, placeholders in fields:
+            if at == position:
+                raise ValueError(f'{self.message_type.__name__}: no fixed bytes before the '
+                                 f'field at {at}')
+            packing += f'{at - position}s{code}'
+            arguments += [template[position:at], *placeholders]
+            position = at + 8  # both the stamp and a float64 are 8 bytes
+        packing += f'{self.size - position}s'
+        arguments.append(template[position:])
+        self._pack = struct.Struct(packing).pack
+        self._arguments = arguments
+        self._values = slice(4, 4 + 2 * len(self.values_at), 2)
+        # read: the fixed spans compared in one go, the stamp to the last value in one unpack
+        # ('x' skips what lies between them)
+        self._fixed_of = operator.itemgetter(*(slice(start, end) for start, end in fixed),
+                                             slice(0, 0))  # the empty slice keeps it a tuple
+        self._fixed = (*(template[start:end] for start, end in fixed), b'')
+        reading, position = '<', self.stamp_at
+        for at, code, _ in fields:
+            reading += f'{at - position}x{code}'
+            position = at + 8
+        self._unpack = struct.Struct(reading).unpack_from
 
     def pack(self, stamp_ns: int, *values: float) -> bytes:
         """The serialized message stamped ``stamp_ns`` [ns] with ``values`` (SI units).
@@ -133,30 +171,24 @@ class Layout:
         Returns
         -------
         bytes
-            What ``publish`` sends (struct.error if the stamp's seconds exceed int32).
+            What ``publish`` sends (struct.error if the stamp's seconds exceed int32,
+            ValueError for another number of values).
         """
-        buffer = self._buffer
-        _STAMP.pack_into(buffer, self.stamp_at, *divmod(stamp_ns, 1_000_000_000))
-        for at, value in zip(self.values_at, values, strict=True):
-            _FLOAT64.pack_into(buffer, at, value)
-        return bytes(buffer)
+        arguments = self._arguments
+        arguments[1:3] = divmod(stamp_ns, 1_000_000_000)
+        arguments[self._values] = values  # an extended slice: ValueError if not count values
+        return self._pack(*arguments)
 
     def matches(self, data: bytes) -> bool:
         """True if ``data`` is a message of this layout (length, names, counts, frame)."""
-        if len(data) != self.size:
-            return False
-        for start, end, expected in self.fixed:
-            if data[start:end] != expected:
-                return False
-        return True
+        return len(data) == self.size and self._fixed_of(data) == self._fixed
 
     def read(self, data: bytes):
         """(stamp [ns], *values) of ``data``, or None if it is not of this layout."""
-        if not self.matches(data):
+        if len(data) != self.size or self._fixed_of(data) != self._fixed:  # matches, inlined
             return None
-        seconds, nanoseconds = _STAMP.unpack_from(data, self.stamp_at)
-        return (seconds * 1_000_000_000 + nanoseconds,
-                *(_FLOAT64.unpack_from(data, at)[0] for at in self.values_at))
+        fields = self._unpack(data, self.stamp_at)
+        return (fields[0] * 1_000_000_000 + fields[1], *fields[2:])
 
 
 def _sensor_state(stamp_ns: int, position: float, force: float) -> JointState:

@@ -141,6 +141,9 @@ class ValveRange:
             raise ValueError(f'valve voltages must satisfy valve_min_voltage < '
                              f'valve_centre_voltage < valve_max_voltage, got {self.minimum!r} < '
                              f'{self.centre!r} < {self.maximum!r} V')
+        # [V] the spans of the two paths, computed once (convert runs at 1 kHz); not fields
+        object.__setattr__(self, '_span_up', self.maximum - self.centre)
+        object.__setattr__(self, '_span_down', self.centre - self.minimum)
 
     def clamp(self, voltage: float) -> float:
         """``voltage`` [V] limited to [minimum, maximum]."""
@@ -149,18 +152,24 @@ class ValveRange:
     def opening(self, voltage: float) -> float:
         """Commanded opening in [-1, 1] (+1: chamber 1 to supply) for a voltage [V]."""
         offset = self.clamp(voltage) - self.centre
-        span = self.maximum - self.centre if offset >= 0.0 else self.centre - self.minimum
-        return offset / span
+        return offset / (self._span_up if offset >= 0.0 else self._span_down)
 
     def voltage(self, opening: float) -> float:
         """The voltage [V] that commands ``opening`` in [-1, 1] (inverse of ``opening``)."""
         opening = min(max(opening, -1.0), 1.0)
-        span = self.maximum - self.centre if opening >= 0.0 else self.centre - self.minimum
-        return self.centre + opening * span
+        return self.centre + opening * (self._span_up if opening >= 0.0 else self._span_down)
 
     def convert(self, voltage: float, to: ValveRange) -> float:
-        """The voltage on valve ``to`` that gives the same opening as ``voltage`` on this one."""
-        return to.voltage(self.opening(voltage))
+        """The voltage on valve ``to`` that gives the same opening as ``voltage`` on this one.
+
+        ``to.voltage(self.opening(voltage))`` in one call (it runs at 1 kHz), the same floats:
+        the opening is in [-1, 1] already (``to.voltage``'s limit changes nothing, NaN stays
+        NaN), and an opening of -0.0 gives the centre from either span.
+        """
+        offset = min(max(voltage, self.minimum), self.maximum) - self.centre  # clamp, inlined
+        if offset >= 0.0:
+            return to.centre + offset / self._span_up * to._span_up
+        return to.centre + offset / self._span_down * to._span_down
 
 
 PAPER_VALVE = ValveRange(0.0, 2.5, 5.0)
@@ -192,7 +201,8 @@ class CommandGate:
     The driver reports each state it publishes (``published``, its stamp in ns); ``accept``
     classifies one command, and only valid (or clamped) ones set the held voltage and feed the
     watchdog. ``output`` is the voltage to apply now: the held one, or the centre once the
-    watchdog expired. Counters say what was refused since the last ``take_counts``.
+    watchdog expired. Counters say what was refused since the last ``take_counts``. Change the
+    timeout with ``set_watchdog_timeout`` (``published`` keeps it in ns too).
     """
 
     valve: ValveRange = field(default_factory=ValveRange)
@@ -205,9 +215,12 @@ class CommandGate:
     # Stamps [ns] published within the last watchdog_timeout, oldest first (a set to look up).
     _recent: collections.deque = field(default_factory=collections.deque, repr=False)
     _recent_set: set = field(default_factory=set, repr=False)
+    # [ns] watchdog_timeout, computed once for published (1 kHz); set_watchdog_timeout sets both
+    _timeout_ns: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         check_watchdog_timeout(self.watchdog_timeout)
+        self._timeout_ns = int(self.watchdog_timeout * 1e9)
         self.held = self.valve.centre
 
     @property
@@ -218,16 +231,17 @@ class CommandGate:
     def published(self, stamp_ns: int) -> None:
         """Record that the driver published a state stamped ``stamp_ns`` [ns] (the same stamp
         again, a re-published state, is fine; a stamp going backwards forgets the older ones)."""
-        if self._recent and stamp_ns <= self._recent[-1]:
-            if stamp_ns == self._recent[-1]:
+        recent, recent_set = self._recent, self._recent_set
+        if recent and stamp_ns <= recent[-1]:
+            if stamp_ns == recent[-1]:
                 return
-            self._recent.clear()
-            self._recent_set.clear()
-        self._recent.append(stamp_ns)
-        self._recent_set.add(stamp_ns)
-        oldest = stamp_ns - int(self.watchdog_timeout * 1e9)
-        while self._recent[0] < oldest:
-            self._recent_set.discard(self._recent.popleft())
+            recent.clear()
+            recent_set.clear()
+        recent.append(stamp_ns)
+        recent_set.add(stamp_ns)
+        oldest = stamp_ns - self._timeout_ns
+        while recent[0] < oldest:
+            recent_set.discard(recent.popleft())
 
     def accept(self, now: float, answered_ns: int, voltage: float,
                has_valve: bool = True) -> str:
@@ -237,7 +251,8 @@ class CommandGate:
         ``has_valve``: the command names the ``valve`` joint.
         Returns the verdict (``VALID``, ``CLAMPED`` or one of ``INVALID``).
         """
-        newest = self.newest_ns
+        recent = self._recent
+        newest = recent[-1] if recent else None  # newest_ns, inlined (1 kHz)
         if not has_valve:
             verdict = NOT_THE_VALVE
         elif not math.isfinite(voltage):
@@ -254,9 +269,10 @@ class CommandGate:
             self.held = clamped
             self.last_valid = now
             self.refused.clear()
+            self.counts[verdict] = self.counts.get(verdict, 0) + 1
+            return verdict
         self.counts[verdict] = self.counts.get(verdict, 0) + 1
-        if verdict in INVALID:
-            self.refused[verdict] = self.refused.get(verdict, 0) + 1
+        self.refused[verdict] = self.refused.get(verdict, 0) + 1
         return verdict
 
     def expired(self, now: float) -> bool:
@@ -285,6 +301,7 @@ class CommandGate:
         """Change the timeout [s] (ValueError outside (0, 10] s)."""
         check_watchdog_timeout(seconds)
         self.watchdog_timeout = seconds
+        self._timeout_ns = int(seconds * 1e9)
 
     def take_counts(self) -> dict:
         """Commands per verdict since the last call (and reset them)."""

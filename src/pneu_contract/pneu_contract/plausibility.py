@@ -100,8 +100,12 @@ def position_problem(limits: Limits, positions) -> str | None:
     x = x[np.isfinite(x)]
     if x.size == 0:
         return None
+    return _position_line(limits, float(x[np.argmax(np.maximum(x - limits.stroke, -x))]))
+
+
+def _position_line(limits: Limits, worst: float) -> str | None:
+    """The position rule on the finite reading [m] farthest outside the stroke."""
     stroke, margin = limits.stroke, POSITION_MARGIN * limits.stroke
-    worst = float(x[np.argmax(np.maximum(x - stroke, -x))])
     if -margin <= worst <= stroke + margin:
         return None
     if abs(worst) > 1.5 * stroke:  # far out: a unit, not an offset
@@ -162,7 +166,11 @@ def pressure_problem(limits: Limits, chamber: int, pressures) -> str | None:
     p = p[np.isfinite(p)]
     if p.size == 0:
         return None
-    low, high = float(p.min()), float(p.max())
+    return _pressure_line(limits, chamber, float(p.min()), float(p.max()))
+
+
+def _pressure_line(limits: Limits, chamber: int, low: float, high: float) -> str | None:
+    """The pressure rule on a chamber's lowest and highest finite readings [Pa absolute]."""
     if low < PRESSURE_FLOOR * limits.atmosphere:
         return (f'chamber {chamber} reads {_kpa(low)} absolute, below atmospheric '
                 f'({_kpa(limits.atmosphere)}): are the pressures gauge, or not in Pa?')
@@ -264,4 +272,30 @@ def stream_problems(limits: Limits, stamps_ns, positions, velocities=None,
                  for chamber, values in enumerate(pressures, start=1) if values is not None]
     if velocities is not None and problems[0] is None:  # a unit problem of x says it already
         problems.append(velocity_problem(stamps_ns, positions, velocities))
+    return [p for p in problems if p is not None]
+
+
+def reading_problems(limits: Limits, position: float, pressures=(None, None)) -> list[str]:
+    """``stream_problems`` of one reading, in plain floats: the same rules and lines (one
+    sample has no scatter and no velocity to judge), for the experiment's check of its newest
+    readings every 20 ms in the trial window, where numpy on one-element arrays costs about 20
+    microseconds a check.
+
+    Parameters
+    ----------
+    limits : Limits
+    position : float
+        [m] (NaN: not judged).
+    pressures : tuple of (float or None)
+        Chamber 1 and 2 [Pa absolute] (None: not published; NaN: not judged).
+
+    Returns
+    -------
+    list of str
+        One line per problem (empty: plausible).
+    """
+    problems = [_position_line(limits, position)] if math.isfinite(position) else []
+    problems += [_pressure_line(limits, chamber, value, value)
+                 for chamber, value in enumerate(pressures, start=1)
+                 if value is not None and math.isfinite(value)]
     return [p for p in problems if p is not None]

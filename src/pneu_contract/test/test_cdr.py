@@ -7,6 +7,7 @@ import random
 import struct
 import time
 
+import numpy as np
 import pytest
 import rclpy
 from rclpy.serialization import deserialize_message, serialize_message
@@ -86,6 +87,119 @@ def test_a_stamp_beyond_int32_seconds_is_refused():
     """serialize_message wraps such seconds silently; the layouts refuse them."""
     with pytest.raises(struct.error):
         cdr.STATE.pack((MAX_SEC + 1) * 1_000_000_000, 0.0, 0.0, 0.0)
+
+
+# -- the precompiled Structs against the per-field reference they replaced (issue 21) --------
+
+def _template(stream) -> bytes:
+    layout, build, count = STREAMS[stream]
+    return wire_form(build(0, (0.0, 0.0, 0.0)))
+
+
+def reference_pack(layout, template: bytes, stamp_ns, *values) -> bytes:
+    """Layout.pack as it was: each field patched into a copy of the template."""
+    buffer = bytearray(template)
+    struct.Struct('<iI').pack_into(buffer, layout.stamp_at, *divmod(stamp_ns, 1_000_000_000))
+    for at, value in zip(layout.values_at, values, strict=True):
+        struct.Struct('<d').pack_into(buffer, at, value)
+    return bytes(buffer)
+
+
+def _variable(stream) -> set:
+    """Byte offsets a reader ignores or takes: options, stamp, values, alignment padding."""
+    layout, build, count = STREAMS[stream]
+    offsets = {2, 3, *range(layout.stamp_at, layout.stamp_at + 8)}
+    offsets.update(i for at in layout.values_at for i in range(at, at + 8))
+    for start, end in cdr._padding(build(0, (0.0, 0.0, 0.0)))[1]:
+        offsets.update(range(start, end))
+    return offsets
+
+
+def reference_read(layout, template: bytes, variable: set, data):
+    """Layout.read as it was: length and every fixed byte compared, fields unpacked one by one."""
+    if len(data) != len(template) or any(data[i] != template[i] for i in range(len(data))
+                                         if i not in variable):
+        return None
+    seconds, nanoseconds = struct.unpack_from('<iI', data, layout.stamp_at)
+    return (seconds * 1_000_000_000 + nanoseconds,
+            *(struct.unpack_from('<d', data, at)[0] for at in layout.values_at))
+
+
+_NAN_PAYLOAD = struct.unpack('<d', struct.pack('<Q', 0x7ff4_0000_dead_beef))[0]  # signalling
+EDGE_VALUES = [
+    pytest.param(math.nan, id='nan'), pytest.param(-math.nan, id='negative-nan'),
+    pytest.param(_NAN_PAYLOAD, id='nan-payload'), pytest.param(math.inf, id='inf'),
+    pytest.param(-math.inf, id='-inf'), pytest.param(-0.0, id='negative-zero'),
+    pytest.param(5e-324, id='subnormal'), pytest.param(-1.7976931348623157e308, id='-max'),
+    pytest.param(3, id='int'), pytest.param(True, id='bool'),
+    pytest.param(np.float64(0.1), id='numpy-float64'), pytest.param(np.float32(0.1), id='float32'),
+]
+EDGE_STAMPS = [
+    pytest.param(0, id='zero'), pytest.param(-1, id='-1ns'),
+    pytest.param(MAX_SEC * 1_000_000_000 + 999_999_999, id='int32-max-s'),
+    pytest.param(-(MAX_SEC + 1) * 1_000_000_000, id='int32-min-s'),
+    pytest.param(2 ** 62, id='huge'), pytest.param(-(MAX_SEC + 1) * 1_000_000_000 - 1,
+                                                   id='below-int32-min-s'),
+    pytest.param((MAX_SEC + 1) * 1_000_000_000, id='above-int32-max-s'),
+    pytest.param(np.int64(1_234_567_890_123), id='numpy-int64'),
+    pytest.param(1.5e9, id='float-stamp'),
+]
+
+
+def _outcome(call):
+    """(bytes, None) or (None, (error type, message)) of ``call()``."""
+    try:
+        return call(), None
+    except (struct.error, ValueError, TypeError) as error:
+        return None, (type(error), str(error))
+
+
+@pytest.mark.parametrize('stream', STREAMS)
+@pytest.mark.parametrize('stamp_ns', EDGE_STAMPS)
+@pytest.mark.parametrize('value', EDGE_VALUES)
+def test_pack_gives_the_reference_bytes_or_its_error(stream, stamp_ns, value):
+    """The same bytes, or the same error and message (int32 seconds exceeded: struct.error)."""
+    layout, _, count = STREAMS[stream]
+    values = (value, -0.25, value)[:count]
+    expected = _outcome(lambda: reference_pack(layout, _template(stream), stamp_ns, *values))
+    assert _outcome(lambda: layout.pack(stamp_ns, *values)) == expected
+    # a failed pack leaves nothing behind for the next one
+    assert layout.pack(7, *values) == reference_pack(layout, _template(stream), 7, *values)
+
+
+@pytest.mark.parametrize('stream, number', [
+    pytest.param(stream, number, id=f'{stream}-{number}-values')
+    for stream, (_, _, count) in STREAMS.items() for number in (count - 1, count + 1)
+    if number >= 0])
+def test_another_number_of_values_is_a_value_error_and_leaves_nothing_behind(stream, number):
+    layout, _, count = STREAMS[stream]
+    with pytest.raises(ValueError):
+        layout.pack(5, *[1.0] * number)
+    values = (0.5, 1.5, 2.5)[:count]
+    assert layout.pack(5, *values) == reference_pack(layout, _template(stream), 5, *values)
+
+
+@pytest.mark.parametrize('stream', STREAMS)
+def test_read_and_matches_agree_with_the_reference_for_every_changed_byte(stream):
+    """Each byte in turn changed, the message cut or lengthened, bytearray and memoryview: a
+    changed fixed byte (name, count, frame, length) is not the layout, anything else is read."""
+    layout, _, count = STREAMS[stream]
+    template, variable = _template(stream), _variable(stream)
+    data = layout.pack(-1, *(math.nan, -0.0, math.inf)[:count])
+    candidates = [data, data[:-1], data + b'\0', b'', bytearray(data), memoryview(data)]
+    for i in range(len(data)):
+        for flip in (0x01, 0xff):
+            changed = bytearray(data)
+            changed[i] ^= flip
+            candidates.append(bytes(changed))
+    for candidate in candidates:
+        expected = reference_read(layout, template, variable, candidate)
+        got = layout.read(candidate)
+        assert (got is None) == (expected is None) == (not layout.matches(candidate))
+        if got is not None:
+            assert got[0] == expected[0]
+            assert all(same(a, b) for a, b in zip(got[1:], expected[1:], strict=True))
+    assert sum(layout.matches(c) for c in candidates) == 3 + 2 * len(variable)
 
 
 def _command(names, efforts, frame=messages.FRAME_ID, positions=()):

@@ -3,7 +3,9 @@ the watchdog's timing with its 50 ms default, the held and centred voltages, res
 status a driver publishes on /diagnostics."""
 
 import math
+import struct
 
+import numpy as np
 import pytest
 
 from pneu_contract import contract
@@ -37,6 +39,59 @@ def test_convert_keeps_the_opening():
     assert PAPER_VALVE.convert(3.75, TEN_VOLT) == 7.5
     assert TEN_VOLT.convert(2.0, PAPER_VALVE) == 1.0
     assert PAPER_VALVE.convert(2.5, TEN_VOLT) == TEN_VOLT.centre
+
+
+def reference_opening(valve: ValveRange, voltage):
+    """ValveRange.opening as it was (each span computed from the fields)."""
+    offset = min(max(voltage, valve.minimum), valve.maximum) - valve.centre
+    return offset / (valve.maximum - valve.centre if offset >= 0.0
+                     else valve.centre - valve.minimum)
+
+
+def reference_voltage(valve: ValveRange, opening):
+    """ValveRange.voltage as it was."""
+    opening = min(max(opening, -1.0), 1.0)
+    return valve.centre + opening * (valve.maximum - valve.centre if opening >= 0.0
+                                     else valve.centre - valve.minimum)
+
+
+def _edges(valve: ValveRange) -> list:
+    """Voltages where a fused or precomputed map could differ: limits, centre, their
+    neighbours, signed zeros, subnormals, NaN (with a payload), inf, ints, numpy floats."""
+    points = [valve.minimum, valve.centre, valve.maximum]
+    near = [math.nextafter(p, d) for p in points for d in (-math.inf, math.inf)]
+    nan_payload = struct.unpack('<d', struct.pack('<Q', 0xfff4_0000_dead_beef))[0]
+    rng = np.random.default_rng(21)
+    return [*points, *near, 0.0, -0.0, 5e-324, -5e-324, 1e-300, -1e-300, math.nan, -math.nan,
+            nan_payload, math.inf, -math.inf, 1e308, -1e308, 3, -2, 7, np.float64(1.1),
+            *rng.uniform(valve.minimum - 1.0, valve.maximum + 1.0, 2000).tolist()]
+
+
+VALVES = [pytest.param(v, id=i) for v, i in [
+    (PAPER_VALVE, '0-5V'), (TEN_VOLT, '0-10V'), (ValveRange(-10.0, 0.0, 10.0), '+-10V'),
+    (ValveRange(0.0, 4.0, 10.0), 'asymmetric'), (ValveRange(0, 5, 10), 'ints'),
+    (ValveRange(0.3, 1.7, 4.9), 'inexact-spans'), (ValveRange(-50.0, -1e-300, 50.0), 'tiny')]]
+
+
+def _bits(value) -> tuple:
+    return type(value), struct.pack('<d', value)
+
+
+@pytest.mark.parametrize('valve', VALVES)
+@pytest.mark.parametrize('to', VALVES)
+def test_convert_is_opening_then_voltage_bit_for_bit(valve, to):
+    """Exact: the same float (sign of zero, NaN payload) and type for every edge voltage."""
+    for voltage in _edges(valve):
+        expected = reference_voltage(to, reference_opening(valve, voltage))
+        assert _bits(valve.convert(voltage, to)) == _bits(expected), voltage
+
+
+@pytest.mark.parametrize('valve', VALVES)
+def test_opening_and_voltage_are_the_reference_bit_for_bit(valve):
+    for voltage in _edges(valve):
+        assert _bits(valve.opening(voltage)) == _bits(reference_opening(valve, voltage)), voltage
+    for opening in _edges(ValveRange(-1.0, 0.0, 1.0)):
+        assert _bits(valve.voltage(opening)) == _bits(reference_voltage(valve, opening)), opening
 
 
 @pytest.mark.parametrize('values, words', [
@@ -148,6 +203,20 @@ def test_published_keeps_only_the_states_within_the_timeout():
     gate.published(5 * MS)  # stamps went backwards: the older ones are forgotten
     assert gate.accept(0.0, 5 * MS, 3.0) == contract.VALID
     assert gate.accept(0.0, 199 * MS, 3.0) == contract.FROM_THE_FUTURE
+
+
+def test_a_changed_timeout_sets_which_published_states_are_kept():
+    gate = CommandGate(PAPER_VALVE, 0.01)
+    gate.set_watchdog_timeout(0.1)
+    for k in range(200):
+        gate.published(k * MS)
+    assert gate.accept(0.0, 120 * MS, 3.0) == contract.VALID  # 79 ms old: kept
+    gate.set_watchdog_timeout(0.02)
+    gate.published(200 * MS)
+    assert gate.accept(0.0, 179 * MS, 3.0) == contract.STALE
+    assert gate.accept(0.0, 180 * MS, 3.0) == contract.VALID
+    gate.set_watchdog_timeout(0.1)  # forgotten states stay forgotten
+    assert gate.accept(0.0, 179 * MS, 3.0) == contract.NOT_PUBLISHED
 
 
 def test_jittered_stamps_are_answered_by_their_exact_value():

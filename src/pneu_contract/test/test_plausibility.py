@@ -122,3 +122,34 @@ def test_stream_problems_gathers_one_line_per_problem():
                                             (x * 0 + 1e3, x * 0 + ATMOSPHERE))
     assert len(problems) == 2  # the position in mm (its velocity is not judged again), P1
     assert 'in mm?' in problems[0] and problems[1].startswith('chamber 1 reads 1 kPa')
+
+
+MARGIN = plausibility.POSITION_MARGIN * LIMITS.stroke
+FLOOR = plausibility.PRESSURE_FLOOR * ATMOSPHERE
+CEILING = (1.0 + plausibility.SUPPLY_MARGIN) * LIMITS.supply_absolute
+
+
+@pytest.mark.parametrize('position', [
+    pytest.param(0.1, id='x-mid'), pytest.param(0.0, id='x-zero'),
+    pytest.param(-MARGIN, id='x-margin-low'), pytest.param(-MARGIN - 1e-12, id='x-below-margin'),
+    pytest.param(LIMITS.stroke + MARGIN, id='x-margin-high'),
+    pytest.param(LIMITS.stroke + MARGIN + 1e-12, id='x-beyond-margin'),
+    pytest.param(1.5 * LIMITS.stroke, id='x-1.5-strokes'), pytest.param(194.0, id='x-mm'),
+    pytest.param(-0.05, id='x-offset'), pytest.param(np.nan, id='x-nan'),
+    pytest.param(np.inf, id='x-inf'), pytest.param(-np.inf, id='x-minus-inf'),
+])
+@pytest.mark.parametrize('pressures', [
+    pytest.param((ATMOSPHERE, 701.3e3), id='p-atmosphere-supply'),
+    pytest.param((None, None), id='p-unpublished'), pytest.param((np.nan, None), id='p-nan'),
+    pytest.param((0.0, 300e3), id='p-gauge-rest'), pytest.param((55e3, 1.0), id='p-gauge-bar'),
+    pytest.param((FLOOR, CEILING), id='p-at-the-limits'),
+    pytest.param((np.nextafter(FLOOR, 0.0), np.nextafter(CEILING, np.inf)), id='p-just-beyond'),
+    pytest.param((ATMOSPHERE, 800e3), id='p-above-supply'), pytest.param((np.inf, -np.inf),
+                                                                          id='p-inf'),
+])
+@pytest.mark.parametrize('limits', [LIMITS, Limits(0.2)], ids=['supply-known', 'supply-unknown'])
+def test_one_reading_is_judged_as_a_stream_of_one(limits, position, pressures):
+    """The scalar path says exactly what the array path says of one sample (same lines)."""
+    expected = plausibility.stream_problems(
+        limits, [0], [position], pressures=[None if p is None else [p] for p in pressures])
+    assert plausibility.reading_problems(limits, position, pressures) == expected

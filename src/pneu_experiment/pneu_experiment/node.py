@@ -222,9 +222,6 @@ class ExperimentNode(Node):
         recorder, now = self.recorder, time.monotonic()
         limit = self.settings['stall_timeout']
         latest = recorder.latest_state
-        t = ((latest[0] - record.start_ns) * 1e-9 if record is not None and latest
-             else math.nan)
-        at = f' at t = {t:.3f} s' if math.isfinite(t) else ''
         silent = recorder.last_state_wall is None or now - recorder.last_state_wall > limit
         # Lockstep: the plant waits for an answer and re-publishes its state; otherwise the
         # newest answer lags the newest state. Both judged on the driver's stamps, so a recorder
@@ -235,6 +232,9 @@ class ExperimentNode(Node):
         lost = silent or stalled or (unanswered > limit and self.rig.clock_mode != 'lockstep')
         if not lost:
             return
+        t = ((latest[0] - record.start_ns) * 1e-9 if record is not None and latest
+             else math.nan)
+        at = f' at t = {t:.3f} s' if math.isfinite(t) else ''  # (text only for a lost peer)
         pause = self.peers.longest_pause(since=now - limit)
         if pause > 0.5 * limit:
             raise OwnStallError(f'the experiment itself did not listen for {pause:.3f} s{at}')

@@ -67,6 +67,35 @@ class Contiguous:
             self._ahead.discard(self.high_ns)
 
 
+def clock_step(previous, received_before, stamps, receipts):
+    """The first step of the driver's clock in one pass of states (``Recorder.stamp_step``).
+
+    Parameters
+    ----------
+    previous, received_before : int or None
+        The stamp and receive time [ns] of the state before the pass (None: none; a receive
+        time None: a new window, no pace to compare).
+    stamps, receipts : sequence of int
+        The pass's stamps and receive times [ns], oldest first.
+
+    Returns
+    -------
+    tuple of (int, int) or None
+        (the stamp before the step [ns], the step [ns]: back, negative, beyond one period;
+        forward, how far the stamps ran ahead of their receipts), or None: no step.
+    """
+    for stamp_ns, receive_ns in zip(stamps, receipts, strict=True):
+        if previous is not None:
+            if stamp_ns < previous:
+                return previous, stamp_ns - previous - PERIOD_NS
+            ahead = (0 if received_before is None
+                     else (stamp_ns - previous) - (receive_ns - received_before))
+            if ahead > CLOCK_JUMP_NS:
+                return previous, ahead
+        previous, received_before = stamp_ns, receive_ns
+    return None
+
+
 class Recorder:
     """Subscriptions, the trial record and the acknowledgements of one experiment node.
 
@@ -117,12 +146,15 @@ class Recorder:
         """The callback of one pass's (CDR bytes, info) pairs of ``topic``."""
         def record_batch(taken: list):
             now_ns = time.time_ns()  # only for a middleware that gives no receive time
-            self.add(topic, [(data, info.get('received_timestamp') or now_ns)
-                             for data, info in taken])
+            datas, receipts = [], []
+            for data, info in taken:  # one walk of the pass (no pairs built to be unzipped)
+                datas.append(data)
+                receipts.append(info.get('received_timestamp') or now_ns)
+            self.add(topic, datas, receipts)
 
         return record_batch
 
-    def add(self, topic: str, received: list) -> None:
+    def add(self, topic: str, datas, receipts) -> None:
         """Keep the messages of one pass of ``topic``; note what the stall checks need (once a
         pass, not once a message).
 
@@ -130,11 +162,11 @@ class Recorder:
         ----------
         topic : str
             One of ``RECORDED``.
-        received : list of (bytes, int)
-            The messages as serialized (CDR) and their receive times [ns, the recorder's
-            clock], oldest first.
+        datas : sequence of bytes
+            The messages as serialized (CDR), oldest first.
+        receipts : sequence of int
+            Their receive times [ns, the recorder's clock].
         """
-        datas, receipts = zip(*received, strict=True)
         stamps = recording.cdr_header_stamps(datas)
         if topic == STATE:
             self._note_states(stamps, receipts, datas[-1])
@@ -153,18 +185,11 @@ class Recorder:
         now = time.monotonic()
         self.last_state_wall = now
         previous = self.latest_state[0] if self.latest_state else None
-        received_before = self._latest_receive_ns
-        for stamp_ns, receive_ns in zip(stamps, receipts, strict=True):
-            if previous is None or stamp_ns != previous:
-                self.last_new_state_wall = now
-            if previous is not None and self.stamp_step is None:
-                ahead = (0 if received_before is None  # (a new window: no pace to compare)
-                         else (stamp_ns - previous) - (receive_ns - received_before))
-                if stamp_ns < previous:
-                    self.stamp_step = (previous, stamp_ns - previous - PERIOD_NS)
-                elif ahead > CLOCK_JUMP_NS:
-                    self.stamp_step = (previous, ahead)
-            previous, received_before = stamp_ns, receive_ns
+        # A new state came unless every stamp is the one before it, i.e. the previous pass's.
+        if previous is None or stamps.count(previous) != len(stamps):
+            self.last_new_state_wall = now
+        if self.stamp_step is None:  # the first step is the one told; none is looked for after
+            self.stamp_step = clock_step(previous, self._latest_receive_ns, stamps, receipts)
         self.latest_state, self._latest_receive_ns = (stamps[-1], newest), receipts[-1]
 
     def _acknowledge(self, topic: str, stamps: list) -> None:
@@ -202,7 +227,7 @@ class Recorder:
         if self.latest_state is not None:  # the current state counts as this trial's first
             stamp_ns, data = self.latest_state
             if stamp_ns >= start_ns:  # (when it came: a pause since is not the clock's pace)
-                self.add(STATE, [(data, self._latest_receive_ns or time.time_ns())])
+                self.add(STATE, [data], [self._latest_receive_ns or time.time_ns()])
             else:  # the states before the window (another trial's) set no pace
                 self._latest_receive_ns = None
         return self.record

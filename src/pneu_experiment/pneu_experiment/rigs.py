@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from itertools import islice
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +67,19 @@ def supply_of(trial) -> float | None:
         if factor.parameter == 'supply_pressure':
             return trial.factors[factor.name] * factor.to_si
     return None
+
+
+def _all_seen(record, stamp_ns: int, unseen: dict) -> bool:
+    """Whether each topic of ``unseen`` holds a message stamped ``stamp_ns`` [ns]; the topics
+    that do leave ``unseen``, the others keep how many messages they hold (all checked)."""
+    for topic, checked in list(unseen.items()):
+        messages = record.messages.get(topic, [])
+        # Newest first: the last tick's message is among the last ones received.
+        if any(s == stamp_ns for _, s, _ in islice(reversed(messages), len(messages) - checked)):
+            del unseen[topic]
+        else:
+            unseen[topic] = len(messages)
+    return not unseen
 
 
 class EmulatorRig:
@@ -147,10 +161,11 @@ class EmulatorRig:
     def tail(self, record, last_ns: int) -> None:
         """The pressures of the last tick (and in lockstep the command answering it) follow
         the last state."""
-        wanted = [t for t in self.grid_topics() if t != STATE]
+        # Topic -> how many of its messages are known not to be the last tick's: each check
+        # looks only at what came since the one before (a record only grows).
+        unseen = {t: 0 for t in self.grid_topics() if t != STATE}
         deadline = time.monotonic() + TAIL_WAIT
-        while time.monotonic() < deadline and not all(
-                any(s == last_ns for _, s, _ in record.messages.get(t, [])) for t in wanted):
+        while time.monotonic() < deadline and not _all_seen(record, last_ns, unseen):
             self.node.peers.spin_once(0.01)
 
     def after(self, lost=None) -> None:

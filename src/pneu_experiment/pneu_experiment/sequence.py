@@ -366,10 +366,10 @@ def check_latest_readings(latest_state, record, units: plausibility.Limits) -> N
     """The plausibility rules on the newest state and the newest recorded pressures
     (ImplausibleError)."""
     try:
-        problems = [] if latest_state is None else plausibility.stream_problems(
-            units, [latest_state[0]], [decode_state(latest_state[1])[1]],
-            pressures=[[decode_pressure(record.messages[topic][-1][2])[1]]
-                       if record.messages.get(topic) else None for topic in PRESSURES])
+        problems = [] if latest_state is None else plausibility.reading_problems(
+            units, decode_state(latest_state[1])[1],
+            [decode_pressure(record.messages[topic][-1][2])[1]
+             if record.messages.get(topic) else None for topic in PRESSURES])
     except ValueError as error:  # a state without the piston's position, ...
         raise ImplausibleError(str(error)) from None
     if problems:

@@ -233,3 +233,69 @@ def test_a_state_that_cannot_be_read_fails_the_trial_not_the_run(joint, position
     with pytest.raises(ImplausibleError, match=reason):
         check_latest_readings((0, data), SimpleNamespace(messages={}),
                               plausibility.Limits(0.2, 0.4e6))
+
+
+@pytest.mark.parametrize('x, p1, p2', [
+    pytest.param(0.1, 101e3, 500e3, id='plausible'),
+    pytest.param(150.0, 101e3, 500e3, id='position-in-mm'),
+    pytest.param(0.1, 0.0, 400e3, id='gauge-pressure'),
+    pytest.param(-0.05, 1.0, 2e6, id='every-rule'),
+    pytest.param(float('nan'), float('nan'), 0.0, id='nan-not-judged'),
+])
+@pytest.mark.parametrize('published', [True, False], ids=['pressures', 'no-pressures'])
+def test_the_latest_readings_are_judged_as_a_stream_of_one_sample(x, p1, p2, published):
+    """The newest state and the newest of each pressure: the lines of ``stream_problems`` on
+    those samples, joined."""
+    from pneu_contract import cdr, plausibility
+    from pneu_experiment.recorder import PRESSURES
+    from pneu_experiment.sequence import ImplausibleError, check_latest_readings
+
+    units = plausibility.Limits(0.2, 0.4e6)
+    messages = {topic: [(0, 5, cdr.PRESSURE.pack(4, 9e9)), (0, 5, cdr.PRESSURE.pack(5, p))]
+                for topic, p in zip(PRESSURES, (p1, p2), strict=True)} if published else {}
+    expected = plausibility.stream_problems(units, [5], [x], pressures=[
+        [p] if published else None for p in (p1, p2)])
+    state = (5, cdr.STATE.pack(5, x, 0.0, 0.0))
+    if not expected:
+        check_latest_readings(state, SimpleNamespace(messages=messages), units)
+        return
+    with pytest.raises(ImplausibleError) as raised:
+        check_latest_readings(state, SimpleNamespace(messages=messages), units)
+    assert str(raised.value) == '; '.join(expected)
+
+
+@pytest.mark.parametrize('wall_age, answered, pause, windowed, expected', [
+    pytest.param(0.1, 1_200, 0.0, True, None, id='alive'),
+    pytest.param(0.6, 1_200, 0.0, True, 'plant stopped publishing at t = 1.234 s (no state for '
+                 '0.5 s)', id='driver-silent'),
+    pytest.param(0.1, 500, 0.0, True, 'fuzzy_controller stopped answering at t = 1.234 s (no '
+                 'valid answer for 0.5 s)', id='controller-silent'),
+    pytest.param(0.1, 500, 0.0, False, 'fuzzy_controller stopped answering (no valid answer '
+                 'for 0.5 s)', id='no-window'),
+    pytest.param(0.6, 1_200, 0.4, True, 'the experiment itself did not listen for 0.400 s at '
+                 't = 1.234 s', id='own-stall'),
+])
+def test_a_lost_peer_is_named_with_the_time_in_the_window(wall_age, answered, pause, windowed,
+                                                          expected):
+    """The text of a lost peer, with the window's time of the newest state when a window is
+    open (built only for a lost peer)."""
+    import time
+
+    from pneu_experiment.peers import PeerLostError
+
+    start_ns, ms = 5_000_000_000, 1_000_000
+    now = time.monotonic()
+    node = SimpleNamespace(
+        recorder=SimpleNamespace(latest_state=(start_ns + 1_234 * ms, b''),
+                                 last_state_wall=now - wall_age, last_new_state_wall=now - wall_age,
+                                 latest_answered_ns=start_ns + answered * ms, acknowledged_ns=None),
+        settings={'stall_timeout': 0.5, 'controller_node': 'fuzzy_controller'},
+        answers_from_ns=0, rig=SimpleNamespace(clock_mode='realtime', driver_label='plant'),
+        peers=SimpleNamespace(longest_pause=lambda since: pause, publishers=lambda topic: []))
+    record = SimpleNamespace(start_ns=start_ns) if windowed else None
+    if expected is None:
+        assert ExperimentNode.check_peers_alive(node, record) is None
+        return
+    with pytest.raises((PeerLostError, OwnStallError)) as raised:
+        ExperimentNode.check_peers_alive(node, record)
+    assert str(raised.value).endswith(expected)

@@ -4,6 +4,7 @@ keys, how it publishes its 1 kHz streams (raw CDR: ``pneu_contract.cdr``), its l
 from __future__ import annotations
 
 import collections
+import heapq
 import time
 
 from lifecycle_msgs.msg import State
@@ -43,14 +44,22 @@ class LoopQuality:
     def __init__(self):
         self.latencies_ns = collections.deque(maxlen=LATENCY_WINDOW)
         self.gc_pauses = GcPauses()
+        self._stamp_ns = None  # of the state published last
         self.start_period()
 
     def start_period(self) -> None:
         self.period_latencies_ns = []
         self.errors_ns = []  # wall time between two realtime ticks - 1 ms
-        self.ticks = self.answered = self.in_time = 0
+        self.ticks = self.published = self.answered = self.in_time = 0
         self.start = time.monotonic()
         self.cpu_start = time.process_time()
+
+    def publish(self, stamp_ns: int) -> None:
+        """A state stamped ``stamp_ns`` [ns] published: a tick's, an activation's or a reset's
+        (each can be answered); the same state again (lockstep re-publishes) counts once."""
+        if stamp_ns != self._stamp_ns:
+            self._stamp_ns = stamp_ns
+            self.published += 1
 
     def answer(self, in_time: bool) -> None:
         """A state answered for the first time (``in_time``: before the next tick)."""
@@ -72,16 +81,19 @@ class LoopQuality:
             time over the period per tick; absent without ticks) and, with realtime ticks,
             ``DIAG_PERIOD_ERROR_P99`` and ``DIAG_PERIOD_ERROR_MAX`` [ms].
         """
-        values = {DIAG_PUBLISHED: self.ticks, DIAG_ANSWERED: self.answered,
+        values = {DIAG_PUBLISHED: self.published, DIAG_ANSWERED: self.answered,
                   DIAG_IN_TIME: self.in_time,
                   DIAG_GC_PAUSE_MAX: self.gc_pauses.longest(reset=end_period) * 1e3}
         if self.ticks:
             values[contract.DIAG_CPU_PER_TICK] = ((time.process_time() - self.cpu_start)
                                                   / self.ticks * 1e6)
         if self.errors_ns:
-            errors = sorted(abs(e) for e in self.errors_ns)
-            values[DIAG_PERIOD_ERROR_P99] = errors[int(0.99 * (len(errors) - 1))] / 1e6
-            values[DIAG_PERIOD_ERROR_MAX] = errors[-1] / 1e6
+            # The top of the sorted magnitudes, down to the p99's place: a third of a full sort
+            # (this runs between two ticks, in the loop).
+            count = len(self.errors_ns)
+            top = heapq.nlargest(count - int(0.99 * (count - 1)), map(abs, self.errors_ns))
+            values[DIAG_PERIOD_ERROR_P99] = top[-1] / 1e6
+            values[DIAG_PERIOD_ERROR_MAX] = top[0] / 1e6
         return values
 
     def latency_text(self) -> str:

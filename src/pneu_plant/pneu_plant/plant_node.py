@@ -16,27 +16,25 @@ Clock modes (parameter ``clock_mode``, fixed at start):
 
 * ``realtime``: a 1 kHz loop on absolute wall-clock deadlines; it catches up on missed
   deadlines, publishing every tick it runs (up to ``MAX_CATCH_UP_TICKS``; a longer stall is
-  skipped with a warning and counted) and holds the latest valid command. The fail-safe of the
-  contract applies: no valid command for ``watchdog_timeout`` -> valve centred (each caught-up
-  tick gets the valve the watchdog gave at its own deadline).
+  skipped, warned and counted; a composed controller answers each before the next), and holds
+  the latest valid command. The contract's fail-safe applies: no valid command for
+  ``watchdog_timeout`` -> valve centred (each caught-up tick: as the watchdog was at its time).
 * ``lockstep``: a tick runs only when a valid command answering the last published state has
   come; publishes ``/clock``; as fast as the round trip allows and deterministic. A state left
   unanswered for ``LOCKSTEP_RESEND_TIMEOUT`` is published again. A recorder that acknowledges
   what it holds (``recorder/recorded``) keeps the plant at most ``record_window`` ahead of it
   (``RecorderWindow``): a lockstep record loses nothing, whatever the load.
 
-The loop (``run``): a ``StreamLoop`` takes the commands without an executor pass each,
-and waits for them until the next deadline (once the state is answered it sleeps until then);
-services, parameters and the 1 Hz /diagnostics are polled at least every
-``StreamLoop.POLL_INTERVAL`` (5 ms) and run in an executor pass when they are ready.
+The loop (``run``): a ``StreamLoop`` takes the commands without an executor pass each and
+waits for them until the next deadline (once the state is answered it sleeps until then);
+services, parameters and the 1 Hz /diagnostics are polled every ``StreamLoop.POLL_INTERVAL``.
 ``realtime_priority`` > 0 runs every thread of the process under SCHED_FIFO at that priority
 and ``cpu`` pins it to a core, where the system permits (else one log line says why not; see
 ``apply_scheduling``).
 
-/diagnostics, besides the contract's keys, reports the loop's quality over each period: states
-published and answered, answered before the next tick, the tick period error (p99, max: the wall
-time between two ticks minus 1 ms), the longest garbage-collection pause, the process's CPU time
-per tick and the ticks skipped (``LoopQuality``).
+/diagnostics, besides the contract's keys, reports the loop's quality over each period
+(``LoopQuality``: states published, answered, answered before the next tick, the tick period
+error, the longest garbage-collection pause, CPU time per tick, ticks skipped).
 
 Emulator-only extras: the physics parameters (the trial's factors among them) and ``~/reset``
 (std_srvs/Trigger): piston at rest at x = 0, chambers at their initial pressures, valve centred;
@@ -339,13 +337,15 @@ class PlantNode(LifecycleNode):
     def publish_state(self):
         stamp_ns = self.tick_count * TICK_NS
         self.gate.published(stamp_ns)
-        y = self.state
+        self.quality.publish(stamp_ns)
+        y = self.state.tolist()  # Python floats: one conversion, not one per entry
         self.streams.publish(stamp_ns, y[0], y[1], y[2], y[3], self.plant.pneumatic_force(y))
         self.answered = False
         self.published_wall = time.monotonic()
 
-    def realtime_step(self, now: float) -> float:
-        """Run the ticks due at wall time ``now`` [s]; return the next deadline [s]."""
+    def realtime_step(self, now: float, after_tick=lambda: None) -> float:
+        """Run the ticks due at wall time ``now`` [s], calling ``after_tick`` after each publish
+        (a composed controller answers there); return the next deadline [s]."""
         if not self.active:
             return now + POLL_PERIOD
         if self.wall_start is None:  # start, or released after a hold: neither is a stall
@@ -362,6 +362,7 @@ class PlantNode(LifecycleNode):
             self.apply_valve(min(deadline, now))
             self.advance(self.voltage)
             self.publish_state()
+            after_tick()
             tick_wall = time.monotonic()
             if self.last_tick_wall is not None:
                 self.quality.errors_ns.append(int((tick_wall - self.last_tick_wall - TICK) * 1e9))
@@ -434,14 +435,20 @@ def latency_summary(node: PlantNode) -> str:
     return f'realtime: {latency}; {node.trips} watchdog trips, {node.skipped_ticks} ticks skipped'
 
 
+def direct_streams(node: PlantNode) -> list:
+    """The subscriptions its loop takes directly (list of Subscription): the commands, and in
+    lockstep the recorder's acknowledgements (in real time none come)."""
+    lockstep = node.clock_mode == 'lockstep'
+    return [node.command_subscription, *([node.recorded_subscription] if lockstep else [])]
+
+
 def make_loop(node: PlantNode) -> StreamLoop:
-    """The plant's loop: the commands are taken directly, the rest in executor passes."""
-    return StreamLoop(node, [node.command_subscription, node.recorded_subscription])
+    return StreamLoop(node, direct_streams(node))  # the rest is polled
 
 
 def run(node: PlantNode, loop: StreamLoop | None = None) -> int:
-    """Spin the node; in realtime, tick on absolute deadlines between the callbacks. ``loop``:
-    one that also serves nodes composed with the plant (default ``make_loop(node)``)."""
+    """Spin the node (realtime: ticks on absolute deadlines); ``loop``: one that also serves
+    nodes composed with the plant (default ``make_loop(node)``)."""
     apply_scheduling(node, *node.scheduling)
     loop = loop or make_loop(node)
     try:
@@ -473,8 +480,9 @@ def spin_once(node: PlantNode, loop: StreamLoop, deadline: float,
     if now >= deadline - WAKE_EARLY or answered:
         if now < deadline:
             time.sleep(deadline - now)
-        deadline = node.realtime_step(time.monotonic())
-        loop.take_local()  # a controller composed with the plant: its answer is there
+        # A composed controller answers each tick at once; the rest waits for the ticks due.
+        deadline = node.realtime_step(time.monotonic(), loop.take_local)
+        loop.poll_when_due()
         if time.monotonic() < deadline:
             return deadline
         # Still behind: one pass anyway, or a loop that cannot keep up would read no command

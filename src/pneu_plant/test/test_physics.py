@@ -133,6 +133,37 @@ def test_invalid_inputs_raise():
         plant.step(np.array([0.0, math.nan, 1e5, 1e5]), 2.5)
 
 
+BAD_STATES = [
+    pytest.param([0.0, 0.0, 1e5, 1e5, math.nan], id='nan-spool'),
+    pytest.param([math.inf, 0.0, 1e5, 1e5, 0.0], id='inf-position'),
+    pytest.param([0.0, -math.inf, 1e5, 1e5, 0.0], id='minus-inf-velocity'),
+    pytest.param([0.0, 0.0, math.inf, -math.inf, 0.0], id='infinities-that-cancel'),
+]
+
+
+@pytest.mark.parametrize('values', BAD_STATES)
+def test_a_state_with_a_non_finite_entry_is_refused_on_the_fast_path_too(values):
+    """Plant.step's fast path (a float 5-vector, checked with one sum) refuses what the full
+    check refuses, with the same error, as the list form of the same state does."""
+    plant = Plant(PlantParams.default())
+    for state in (np.array(values), values):
+        with pytest.raises(ValueError, match='state must be finite'):
+            plant.step(state, 2.5)
+
+
+@pytest.mark.parametrize('values', [
+    pytest.param([0.0, 0.0, 2e5, 1e5, 0.0], id='ordinary'),
+    pytest.param([0.05, 0.1, 1.7e308, 1.7e308, 0.3], id='sum-overflows'),
+])
+def test_the_fast_path_steps_as_the_full_check_does(values):
+    """A finite float 5-vector gives the same next state (bit for bit) as its list form (the
+    full check), and a sum that overflows is not mistaken for a non-finite state."""
+    plant = Plant(PlantParams.default())
+    with np.errstate(all='ignore'):  # the overflowing state's physics is not the point
+        fast, full = plant.step(np.array(values), 3.0), plant.step(values, 3.0)
+    np.testing.assert_array_equal(fast, full)
+
+
 @pytest.mark.parametrize('end', ['near', 'far'])
 def test_rhs_does_not_carry_the_slide_through_a_stop(end):
     """rhs at a stop with the force pushing in: a residual velocity into the stop decays."""

@@ -20,9 +20,10 @@ class StreamLoop:
     * a full one (every subscription, timer, client and service of the node), polled with a zero
       timeout at most every ``POLL_INTERVAL``: services, clients, timers and other subscriptions
       wait at most that long for their pass (lifecycle, parameters and resets come between
-      trials, a timer is the 1 Hz /diagnostics). Only when the poll finds one of them ready does
-      a SingleThreadedExecutor pass run it (it builds its own wait set and a timeout timer
-      every call: 150-250 us on this machine), and the next pass polls again, until none is.
+      trials, a timer is the 1 Hz /diagnostics). A ready timer the poll runs itself, one a
+      poll; only when it finds another entity ready does a SingleThreadedExecutor pass run it
+      (it builds its own wait set and a timeout timer every call: hundreds of microseconds,
+      near a millisecond in a loaded 1 kHz loop), and the next pass polls again, until none is.
 
     The messages of the streams are taken directly and handed to their callbacks (a few
     microseconds each, as ``rclpy.wait_for_message`` takes its one). The QoS event handlers
@@ -52,8 +53,10 @@ class StreamLoop:
 
     HOUSEKEEPING_PERIOD = 1.0  # [s]
     # [s] the longest a service, client or timer waits for its pass (batch_period instead, when
-    # set; a future's done-callbacks wait for housekeeping: callers poll future.done())
-    POLL_INTERVAL = 0.005
+    # set; a future's done-callbacks wait for housekeeping: callers poll future.done()). A poll
+    # re-adds every entity (~30 for a composed plant and controller, most of them parameter and
+    # lifecycle services): at 10 ms it costs about 10 us a tick; services come between trials.
+    POLL_INTERVAL = 0.010
 
     def __init__(self, node, streams=(), others=()):
         self.node = node
@@ -85,8 +88,8 @@ class StreamLoop:
 
     def spin_once(self, timeout: float) -> bool:
         """Wait at most ``timeout`` [s] for the streams; take every waiting stream message (its
-        callback runs); poll the rest when due (and run an executor pass if any is ready).
-        Returns True if anything was handled."""
+        callback runs); poll the rest when due (``_poll``). Returns True if anything was
+        handled."""
         now = time.monotonic()
         if not self._streams:
             return self._poll(timeout)
@@ -105,24 +108,30 @@ class StreamLoop:
         return bool(self.take_streams(wait_set.get_ready_entities('subscription')))
 
     def take_local(self) -> bool:
-        """Take what the streams hold now, without a wait set, and poll the rest when due; for
-        nodes composed in one process (``others``), whose answers to each other are there at
-        once: Fast DDS delivers within the process in the publishing call, so a state published
-        and answered in the same process costs no wake-up and no wait-set pass. A loop of one
-        node does nothing (its peers' messages come from other processes, later). Returns True
-        if a message was taken."""
+        """Take one message from each stream, without a wait set and without polling the rest
+        (``poll_when_due``); for nodes composed in one process (``others``), whose answers to
+        each other are there at once: Fast DDS delivers within the process in the publishing
+        call, so a state published and answered in the same process costs no wake-up and no
+        wait-set pass. One a stream: a state and its answer are one each, and a take that finds
+        nothing costs as much as one that does; anything more waits for the next call or pass.
+        A loop of one node does nothing (its peers' messages come from other processes, later).
+        Returns True if a message was taken."""
         if len(self.nodes) == 1:
             return False
-        taken = self.take_streams(with_messages=True)
-        if time.monotonic() >= self._poll_due:
-            self._poll(0.0)
-        return bool(taken)
+        return bool(self.take_streams(with_messages=True, limit=1))
+
+    def poll_when_due(self) -> bool:
+        """Poll the rest (services, clients, timers, other subscriptions) if it is due, without
+        waiting; True if anything was handled. For a loop that does not wait in ``spin_once``
+        each pass (the composed rig, once its tick is answered)."""
+        return time.monotonic() >= self._poll_due and self._poll(0.0)
 
     def _poll(self, timeout: float) -> bool:
-        """Wait at most ``timeout`` [s] on the full wait set; take the streams that are ready and
-        run an executor pass if anything else is (or housekeeping is due). True if anything
-        was handled. The next poll is due at once if anything besides the streams was ready
-        (an executor pass runs one callback), else after ``POLL_INTERVAL`` (``batch_period``)."""
+        """Wait at most ``timeout`` [s] on the full wait set; take the streams that are ready,
+        run one ready timer, and run an executor pass if anything else is (or housekeeping is
+        due). True if anything was handled. The next poll is due at once if anything besides
+        the streams and that timer was ready (an executor pass runs one callback), else after
+        ``POLL_INTERVAL`` (``batch_period``)."""
         subscriptions = [entity for node in self.nodes for entity in node.subscriptions]
         timers = [entity for node in self.nodes for entity in node.timers]
         clients = [entity for node in self.nodes for entity in node.clients]
@@ -148,25 +157,48 @@ class StreamLoop:
         wait_set.wait(max(int(timeout * 1e9), 0))
         ready = wait_set.get_ready_entities('subscription')
         handled = self.take_streams(ready)
-        other = (len(ready) > len(handled) or wait_set.get_ready_entities('timer')
-                 or wait_set.get_ready_entities('service')
+        ran_timer, timers_left = self._run_timer(timers, wait_set.get_ready_entities('timer'))
+        other = (len(ready) > len(handled) or wait_set.get_ready_entities('service')
                  or wait_set.get_ready_entities('client'))
         now = time.monotonic()
         if other or now - self._housekept > self.HOUSEKEEPING_PERIOD:
             self._housekept = now
             self.executor.spin_once(timeout_sec=0.0)
-        self._poll_due = now if other else now + (self.batch_period or self.POLL_INTERVAL)
-        return bool(handled or other)
+        self._poll_due = (now if other or timers_left
+                          else now + (self.batch_period or self.POLL_INTERVAL))
+        return bool(handled or ran_timer or other)
 
-    def take_streams(self, ready=None, with_messages: bool = False) -> list:
+    @staticmethod
+    def _run_timer(timers, ready) -> tuple[bool, bool]:
+        """Run the first of the ``ready`` timers (handle pointers) directly, as an executor
+        does (``call_timer``, then its callback), but without an executor pass, whose cost
+        (see the class) would make the next 1 kHz tick late once a second (the 1 Hz
+        /diagnostics). One a poll: another one ready waits for the next (due at once), so two
+        nodes' timers do not stall one tick together. Returns (one ran, more are ready)."""
+        ran = False
+        for timer in timers:
+            if timer.handle.pointer not in ready:
+                continue
+            with timer.handle:
+                if not timer.handle.is_timer_ready():  # rcl reports cancelled timers ready
+                    continue
+                if ran:
+                    return True, True
+                timer.handle.call_timer()
+            timer.callback()
+            ran = True
+        return ran, False
+
+    def take_streams(self, ready=None, with_messages: bool = False, limit=None) -> list:
         """Take every message waiting on the streams (those in ``ready``, a list of handle
-        pointers; default all), in the order they were added, and run their callbacks; return
-        the pointers taken from (``with_messages``: only those that held a message)."""
+        pointers; default all; at most ``limit`` from each), in the order they were added, and
+        run their callbacks; return the pointers taken from (``with_messages``: only those that
+        held a message)."""
         taken_from = []
         for pointer, (subscription, callback, with_info, batch) in self._streams.items():
             if ready is not None and pointer not in ready:
                 continue
-            taken = take_messages(subscription, with_info=True)
+            taken = take_messages(subscription, with_info=True, limit=limit)
             if taken or not with_messages:
                 taken_from.append(pointer)
             if batch is not None:
@@ -186,11 +218,20 @@ class StreamLoop:
         self.executor.shutdown(timeout_sec=0.0)
 
 
-def take_messages(subscription, with_info: bool = False) -> list:
+def take_messages(subscription, with_info: bool = False, limit=None) -> list:
     """Every message waiting on ``subscription``, oldest first, taken without an executor (as
     ``rclpy.wait_for_message`` takes its one): a few microseconds a message, where an executor
     pass costs hundreds on a loaded machine, too slow to keep up with a 1 kHz stream. The
     subscription must not be in an executor too.
+
+    Parameters
+    ----------
+    subscription : rclpy.subscription.Subscription
+        Taken from.
+    with_info : bool
+        Return (message, info) pairs.
+    limit : int or None
+        Take at most this many (None: all).
 
     Returns
     -------
@@ -201,8 +242,9 @@ def take_messages(subscription, with_info: bool = False) -> list:
     taken = []
     handle, message_type, raw = subscription.handle, subscription.msg_type, subscription.raw
     with handle:
-        while True:
+        while limit is None or len(taken) < limit:
             item = handle.take_message(message_type, raw)
             if item is None:
-                return taken
+                break
             taken.append(item if with_info else item[0])
+    return taken

@@ -18,6 +18,7 @@ import re
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -36,6 +37,7 @@ POLL_PERIOD = 0.05  # [s] longest a stop request waits for the executor
 
 
 _stop = threading.Event()
+_ok_due = 0.0  # [s] monotonic: when stop_requested next asks rclpy.ok()
 
 
 RCLError = rclpy_implementation.RCLError
@@ -148,8 +150,17 @@ def stop_signalled() -> bool:
 
 
 def stop_requested() -> bool:
-    """True once SIGINT or SIGTERM arrived (or rclpy was shut down)."""
-    return _stop.is_set() or not rclpy.ok()
+    """True once SIGINT or SIGTERM arrived (or rclpy was shut down: seen within
+    ``POLL_PERIOD``; ``rclpy.ok`` takes the default context and its lock, about 10 us a call in a
+    1 kHz loop that asks every pass)."""
+    global _ok_due
+    if _stop.is_set():
+        return True
+    now = time.monotonic()
+    if now < _ok_due:
+        return False
+    _ok_due = now + POLL_PERIOD
+    return not rclpy.ok()
 
 
 def spin(node, streams=()) -> int:

@@ -275,6 +275,34 @@ def test_the_other_nodes_timer_runs_in_the_loops_polls(composed):
     loop.close()
 
 
+def test_timers_run_without_an_executor_pass_one_a_poll(composed, monkeypatch):
+    """Ready timers (the plant's and the controller's 1 Hz /diagnostics) run from the poll
+    directly, not in an executor pass (about 0.8 ms on top of the callback here), and one a
+    poll: two due together run in two polls, the second due at once."""
+    rig = composed
+    loop = StreamLoop(rig.node, [rig.subscription], others=[rig.other])
+    _other_discovered(rig, loop)
+    node_ticks = []
+    rig.node.create_timer(OTHER_TIMER_PERIOD, lambda: node_ticks.append(time.monotonic()))
+    passes = []
+    monkeypatch.setattr(loop.executor, 'spin_once', lambda timeout_sec=None: passes.append(1))
+    loop._housekept = float('inf')  # no housekeeping pass in this test
+    time.sleep(2 * OTHER_TIMER_PERIOD)  # both timers are due now
+    rig.ticks.clear()
+    loop._poll_due = 0.0
+    assert loop.poll_when_due() is True
+    assert len(rig.ticks) + len(node_ticks) == 1
+    assert loop._poll_due <= time.monotonic()  # the other one: due at once
+    deadline = time.monotonic() + 1.0
+    while not (rig.ticks and node_ticks) and time.monotonic() < deadline:
+        ran = len(rig.ticks) + len(node_ticks)
+        loop.poll_when_due()
+        assert len(rig.ticks) + len(node_ticks) - ran <= 1  # one a poll
+    assert rig.ticks and node_ticks
+    assert passes == []
+    loop.close()
+
+
 @pytest.mark.parametrize('form', ['per message', 'batch'])
 def test_the_other_nodes_stream_is_taken_by_the_loop(composed, form):
     """A stream of the other node (the controller's states) is taken as the node's own are:
@@ -292,7 +320,8 @@ def test_the_other_nodes_stream_is_taken_by_the_loop(composed, form):
 def test_take_local_answers_a_state_within_the_process_in_one_call(rig):
     """Composed nodes (pneu_bringup.emulated_rig): the peer's answer, published inside its
     callback, is delivered within the process in the publishing call, so one take_local after
-    the publish takes the state, runs the answer, and takes the answer, with no wait."""
+    the publish takes the state, runs the answer, and takes the answer, with no wait; it takes
+    one message a stream, and what is left comes with the next call."""
     node, peer = rig.node, rig.peer
     answers = []
     answer_publisher = peer.create_publisher(JointState, 'loop_answer', WRITER_QOS)
@@ -318,6 +347,14 @@ def test_take_local_answers_a_state_within_the_process_in_one_call(rig):
             assert [struct.unpack_from('<iI', data, 4)[1] for data in answers] == \
                 list(range(1, stamp + 1))
         assert loop.take_local() is False  # nothing left
+        # Two states at once (a burst): one a call, the other at the next, none lost.
+        state_publisher.publish(_state(4))
+        state_publisher.publish(_state(5))
+        assert loop.take_local() is True
+        assert len(answers) == 4
+        assert loop.take_local() is True
+        assert [struct.unpack_from('<iI', data, 4)[1] for data in answers[3:]] == [4, 5]
+        assert loop.take_local() is False
     finally:
         alone.close()
         loop.close()

@@ -315,3 +315,25 @@ def test_a_process_of_several_nodes_refuses_a_bad_setting_before_building(capsys
     assert status == ExitStatus.USAGE
     assert capsys.readouterr().err == ("rig: -p 'bore' is not a parameter of controller "
                                        "(see --help)\n")
+
+
+def test_stop_requested_asks_rclpy_ok_at_most_once_a_poll_period(monkeypatch):
+    """``stop_requested`` (asked every pass of a 1 kHz loop): a signal counts at once; rclpy.ok
+    (the default context and its lock) is asked at most once every POLL_PERIOD, and a shutdown
+    is seen within that."""
+    import threading
+
+    calls = []
+    monkeypatch.setattr(program, '_stop', threading.Event())
+    monkeypatch.setattr(program, '_ok_due', 0.0)
+    monkeypatch.setattr(program.rclpy, 'ok', lambda: calls.append(1) or True)
+    start = time.monotonic()
+    for _ in range(2000):
+        assert program.stop_requested() is False
+    assert len(calls) <= 1 + (time.monotonic() - start) / program.POLL_PERIOD
+    monkeypatch.setattr(program.rclpy, 'ok', lambda: False)  # rclpy shut down
+    time.sleep(program.POLL_PERIOD)
+    assert program.stop_requested() is True
+    program._stop.set()  # a signal: at once, whatever rclpy says
+    monkeypatch.setattr(program.rclpy, 'ok', lambda: True)
+    assert program.stop_requested() is True
