@@ -53,7 +53,7 @@ from bench_lockstep import (  # noqa: E402
     own_domain,
     periodic,
 )
-from cpu import cpu_per_tick, reported  # noqa: E402
+from cpu import cpu_per_tick, reported, steal  # noqa: E402
 from pingpong import measure as pingpong  # noqa: E402
 
 TARGETS = {  # figure -> (limit, 'min' or 'max')
@@ -266,7 +266,7 @@ def recording_run(options, folder, log, plant_args, controller_args, diagnostics
                   floor) -> dict:
     """The experiment recording a design on the realtime graph: its figures, printed."""
     design = options.design or str(design_file(folder))
-    start = time.monotonic()
+    start, stolen = time.monotonic(), steal()
     status, wall, output, statuses = experiment_on_graph(
         'realtime', log, plant_args, controller_args, design, options.duration,
         folder / 'results', diagnostics, options.form == 'composed')
@@ -278,7 +278,9 @@ def recording_run(options, folder, log, plant_args, controller_args, diagnostics
     table = pd.read_csv(folder / 'results' / 'trials.csv')
     figures = {'loop': loop_figures(statuses), 'trials': len(table), 'cpu': cpu_figures(
         statuses, diagnostics.since(start, controller=True), floor['raw'][1]),
-        'policies': dict(diagnostics.policies)}
+        'policies': dict(diagnostics.policies), 'steal_ms': 1e3 * (steal() - stolen)}
+    print(f'  machine              steal {figures["steal_ms"]:.0f} ms over the run (the '
+          'hypervisor running others on our cores: a stall no priority prevents)')
     print('  scheduling           ' + ', '.join(f'{role} {policy}' for role, policy
                                                 in figures['policies'].items()))
     print_figures(f'with the experiment recording ({len(table)} trials x '

@@ -26,6 +26,15 @@ def process_cpu(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / _TICKS_PER_SECOND  # utime, stime
 
 
+def steal() -> float:
+    """The machine's steal time so far [s], all cores (/proc/stat: time the hypervisor ran
+    something else while a virtual core of ours wanted to run; it stalls even a SCHED_FIFO
+    loop, and nothing inside the machine can prevent it)."""
+    with open('/proc/stat') as stat:
+        fields = stat.readline().split()  # cpu user nice system idle iowait irq softirq steal
+    return int(fields[8]) / _TICKS_PER_SECOND
+
+
 def scheduling_policy(pid: int) -> str:
     """'SCHED_FIFO', 'SCHED_OTHER', ... of process ``pid`` ('gone' once it is gone)."""
     try:

@@ -29,7 +29,8 @@ hand, so a stale figure cannot survive a rerun).
   with plant and controller composed in one, over UDP only, without the recorder, with a plant
   that wakes once a tick (bench/floor.py);
 * the project's controller and experiment against the driver double in real time
-  (bench/bench_driver_double.py: issue 21's >= 99.9 % answered in every trial);
+  (bench/bench_driver_double.py: issue 21's >= 99.9 % answered in every trial), the double at
+  its defaults and at SCHED_FIFO 10 set from outside, as a lab runs a realtime driver;
 * the realtime graph in three containers against the same graph on the host, one after the
   other (bench/bench_container.py; one line saying what to run when podman or the image built
   by ``make image-test`` is missing).
@@ -167,6 +168,9 @@ def bench_graphs(realtime_runs: int, profile_seconds: float) -> dict:
         figures['profile'] = _guarded(profile_nodes.main, ['--seconds', str(profile_seconds)])
     figures['floor'] = _guarded(lambda argv: floor.measure(), [], 'floor')
     figures['driver_double'] = _guarded(bench_driver_double.main, [])
+    # ... and as a lab runs a realtime driver: at SCHED_FIFO, set from outside (chrt)
+    figures['driver_double_fifo'] = _guarded(bench_driver_double.main,
+                                             ['--driver-priority', '10'])
     figures['container'] = _guarded(lambda argv: bench_container.measure(), [],
                                    'bench_container')
     return figures
@@ -200,10 +204,10 @@ def _ms(value: float) -> str:
 def realtime_table(runs: list) -> list[str]:
     """The realtime runs (with the experiment recording) as a Markdown table."""
     lines = ['| run | load before | policy (plant) | answered | p99 latency | p99 period error '
-             '| skipped | twins | CPU/tick plant | controller | plant + controller composed '
-             '| experiment | total | total / raw ping-pong side | controller / raw ping-pong side '
-             '| all targets |',
-             '|' + ' --- |' * 16]
+             '| period error max | steal | skipped | twins | CPU/tick plant | controller '
+             '| plant + controller composed | experiment | total | total / raw ping-pong side '
+             '| controller / raw ping-pong side | all targets |',
+             '|' + ' --- |' * 18]
     for i, run in enumerate(runs, 1):
         loop, cpu = run['recording']['loop'], run['recording']['cpu']
 
@@ -216,7 +220,9 @@ def realtime_table(runs: list) -> list[str]:
         lines.append(
             f'| {i} | {run["load_before"]} | {policy} '
             f'| {100 * loop["answered"]:.3f} % | {_ms(loop["latency_p99_ms"])} '
-            f'| {_ms(loop["period_error_p99_ms"])} | {100 * loop["skipped_fraction"]:.3f} % '
+            f'| {_ms(loop["period_error_p99_ms"])} | {_ms(loop["period_error_max_ms"])} '
+            f'| {run["recording"].get("steal_ms", float("nan")):.0f} ms '
+            f'| {100 * loop["skipped_fraction"]:.3f} % '
             f'| {"met" if run["recording"]["twins_met"] else "NOT met"} | {us("plant")} '
             f'| {us("controller")} | {us(COMPOSED)} | {us("experiment")} | {us("total")} '
             f'| {cpu.get("total_ratio", float("nan")):.2f} '
@@ -320,6 +326,9 @@ def graph_block(figures: dict) -> list[str]:
              'all (bench/floor.py)'),
             ('driver_double', bench_driver_double, 'The controller and the experiment against '
              'the driver double (bench/bench_driver_double.py)'),
+            ('driver_double_fifo', bench_driver_double, 'The same with the driver double at '
+             'SCHED_FIFO 10, as a realtime driver runs (bench/bench_driver_double.py '
+             '--driver-priority 10)'),
             ('container', bench_container, 'Real time in containers against the host '
              '(bench/bench_container.py)')):
         found = figures.get(key, {'error': 'not run'})

@@ -161,10 +161,12 @@ class StreamLoop:
         other = (len(ready) > len(handled) or wait_set.get_ready_entities('service')
                  or wait_set.get_ready_entities('client'))
         now = time.monotonic()
-        if other or now - self._housekept > self.HOUSEKEEPING_PERIOD:
+        # One costly thing a poll: after a timer, an executor pass waits for the next poll.
+        passing = other or now - self._housekept > self.HOUSEKEEPING_PERIOD
+        if passing and not ran_timer:
             self._housekept = now
             self.executor.spin_once(timeout_sec=0.0)
-        self._poll_due = (now if other or timers_left
+        self._poll_due = (now if other or timers_left or (passing and ran_timer)
                           else now + (self.batch_period or self.POLL_INTERVAL))
         return bool(handled or ran_timer or other)
 

@@ -303,6 +303,28 @@ def test_timers_run_without_an_executor_pass_one_a_poll(composed, monkeypatch):
     loop.close()
 
 
+def test_after_a_timer_the_executor_pass_waits_for_the_next_poll(composed, monkeypatch):
+    """A timer and the housekeeping pass due together (the 1 Hz /diagnostics and the 1 s
+    housekeeping): the poll runs the timer alone and is due again at once; the next one runs
+    the executor pass. Each alone is shorter than the slack of a 1 kHz tick, both are not."""
+    rig = composed
+    loop = StreamLoop(rig.node, [rig.subscription], others=[rig.other])
+    _other_discovered(rig, loop)
+    passes = []
+    monkeypatch.setattr(loop.executor, 'spin_once', lambda timeout_sec=None: passes.append(1))
+    time.sleep(2 * OTHER_TIMER_PERIOD)  # the other node's timer is due
+    rig.ticks.clear()
+    loop._housekept, loop._poll_due = 0.0, 0.0  # housekeeping is due too
+    assert loop.poll_when_due() is True
+    assert (len(rig.ticks), passes) == (1, [])
+    assert loop._poll_due <= time.monotonic()
+    for timer in rig.other.timers:  # (a stall of a period must not make it due again)
+        timer.cancel()
+    loop.poll_when_due()
+    assert passes == [1]
+    loop.close()
+
+
 @pytest.mark.parametrize('form', ['per message', 'batch'])
 def test_the_other_nodes_stream_is_taken_by_the_loop(composed, form):
     """A stream of the other node (the controller's states) is taken as the node's own are:
