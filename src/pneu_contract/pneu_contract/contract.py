@@ -251,8 +251,7 @@ class CommandGate:
         ``has_valve``: the command names the ``valve`` joint.
         Returns the verdict (``VALID``, ``CLAMPED`` or one of ``INVALID``).
         """
-        recent = self._recent
-        newest = recent[-1] if recent else None  # newest_ns, inlined (1 kHz)
+        newest = self.newest_ns
         if not has_valve:
             verdict = NOT_THE_VALVE
         elif not math.isfinite(voltage):

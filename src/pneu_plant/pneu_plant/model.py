@@ -40,7 +40,6 @@ class Plant:
     def __init__(self, params: PlantParams):
         self.params = params
         self._packed = params.kernel_array()
-        self._piston_area = params.piston_area  # [m^2] (a property of params: computed once)
         self._dydt = np.zeros(kernel.N_STATES)
 
     def initial_state(self) -> np.ndarray:
@@ -57,14 +56,7 @@ class Plant:
 
     def step(self, y, u: float) -> np.ndarray:
         """The state one tick (1 ms) after y at constant voltage u [V]; y is not modified."""
-        if (type(y) is np.ndarray and y.shape == _STATE_SHAPE and y.dtype == np.float64
-                and math.isfinite(sum(y.tolist()))):
-            # The 1 kHz loop's own state: one finite sum stands for the element-wise check
-            # (a NaN or inf anywhere makes it non-finite; a sum that overflows takes the full
-            # check), at a tenth of its cost.
-            state = y.copy()
-        else:
-            state = self._checked_state(y).copy()
+        state = self._checked_state(y).copy()
         kernel.tick(self._packed, state, self._checked_voltage(u))
         return state
 
@@ -80,7 +72,7 @@ class Plant:
     # -- derived outputs ----------------------------------------------------------------------
     def pneumatic_force(self, y) -> float:
         """Force of the air on the piston, A (P1 - P2) [N] (positive towards +x)."""
-        return self._piston_area * (float(y[2]) - float(y[3]))
+        return self.params.piston_area * (float(y[2]) - float(y[3]))
 
     def stop_force(self, y) -> float:
         """Force the end stops take [N] (positive when pushing the slide towards +x)."""
@@ -106,6 +98,12 @@ class Plant:
 
     @staticmethod
     def _checked_state(y) -> np.ndarray:
+        if (type(y) is np.ndarray and y.shape == _STATE_SHAPE and y.dtype == np.float64
+                and math.isfinite(sum(y.tolist()))):
+            # The 1 kHz loop's own state: one finite sum stands for the element-wise check
+            # (a NaN or inf anywhere makes it non-finite; a sum that overflows takes the full
+            # check), at a tenth of its cost.
+            return y
         state = np.asarray(y, dtype=float)
         if state.shape == (4,):
             state = np.append(state, 0.0)

@@ -26,6 +26,7 @@ compiled kernel sees one bore's numbers only.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -224,7 +225,7 @@ class PlantParams:
         return dataclasses.asdict(self)
 
     # -- derived quantities -------------------------------------------------------------------
-    @property
+    @functools.cached_property  # (the plant's force reads it every 1 kHz tick)
     def piston_area(self) -> float:
         """Piston area A = pi d^2 / 4 [m^2] (the paper's 0.785 d^2)."""
         return math.pi * self.bore ** 2 / 4.0

@@ -47,7 +47,5 @@ __all__ = [
     'QOS_DURATIONS', 'QOS_KEYS', 'QOS_POLICIES', 'ROS_DISTRO', 'SETPOINT_OFFERED_QOS',
     'STREAM_OFFERED_QOS', 'Channel', 'McapRecorder', 'RecordingError', 'TopicSpan',
     'cdr_header_stamp', 'cdr_header_stamps', 'check_complete', 'in_trial', 'message_definition',
-    'qos_mapping',
-    'read_trial',
-    'read_trials', 'trial_files', 'trial_messages', 'type_hash',
+    'qos_mapping', 'read_trial', 'read_trials', 'trial_files', 'trial_messages', 'type_hash',
 ]

@@ -93,13 +93,12 @@ class StreamLoop:
         now = time.monotonic()
         if not self._streams:
             return self._poll(timeout)
-        if now >= self._poll_due:
-            if self._poll(0.0):
-                return True
+        if self.poll_when_due():
+            return True
         wait = max(min(timeout, self._poll_due - now), 0.0)
         if self.batch_period > 0.0:
             time.sleep(wait)
-            return time.monotonic() >= self._poll_due and self._poll(0.0)
+            return self.poll_when_due()
         wait_set = self._stream_set
         wait_set.clear_entities()
         for subscription, _, _, _ in self._streams.values():
@@ -122,8 +121,8 @@ class StreamLoop:
 
     def poll_when_due(self) -> bool:
         """Poll the rest (services, clients, timers, other subscriptions) if it is due, without
-        waiting; True if anything was handled. For a loop that does not wait in ``spin_once``
-        each pass (the composed rig, once its tick is answered)."""
+        waiting; True if anything was handled. ``spin_once`` polls this way; a loop that does
+        not call it each pass (the composed rig, once its tick is answered) calls this itself."""
         return time.monotonic() >= self._poll_due and self._poll(0.0)
 
     def _poll(self, timeout: float) -> bool:
